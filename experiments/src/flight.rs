@@ -72,12 +72,21 @@ pub struct FlightOptions {
     pub capture_imu: bool,
 }
 
+/// `cfg` with the controller's sigmoid setpoint filter on (default duration and steepness):
+/// a setpoint step becomes a smooth 2 s transition of the reference the controller tracks. The
+/// flight's `rmse_m` is still measured against the stepped setpoints.
+pub fn with_sigmoid_reference(mut cfg: ControllerConfig) -> ControllerConfig {
+    cfg.common_mut().setpoint_filter = Some(Default::default());
+    cfg
+}
+
 impl FlightOptions {
-    /// Defaults around a scenario: NDI, onboard estimation, 200 Hz, 3 s transient.
+    /// Defaults around a scenario: NDI with the sigmoid setpoint filter, onboard estimation,
+    /// 200 Hz, 3 s transient.
     pub fn new(scenario: Scenario) -> Self {
         FlightOptions {
             scenario,
-            controller: ControllerConfig::ndi(),
+            controller: with_sigmoid_reference(ControllerConfig::ndi()),
             estimator: EstimatorMode::Onboard,
             estimator_config: EstimatorConfig::default(),
             log_path: None,

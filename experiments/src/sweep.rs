@@ -36,6 +36,87 @@ pub struct SweepArgs {
     /// Do not show a progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Skip cells whose result is already stored without error (continue an interrupted sweep).
+    #[arg(long)]
+    pub resume: bool,
+    /// Run only the cells whose field KEY equals VALUE (`--only camera=frames`; repeatable, all
+    /// must match). The report still merges every stored cell.
+    #[arg(long, value_name = "KEY=VALUE")]
+    pub only: Vec<String>,
+}
+
+/// One `--only KEY=VALUE` filter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellFilter {
+    key: String,
+    value: String,
+}
+
+impl CellFilter {
+    /// Parse `KEY=VALUE`.
+    pub fn parse(s: &str) -> Result<Self> {
+        let Some((k, v)) = s.split_once('=') else {
+            bail!("--only {s:?}: expected KEY=VALUE, e.g. camera=frames");
+        };
+        Ok(CellFilter {
+            key: k.trim().to_string(),
+            value: v.trim().to_string(),
+        })
+    }
+
+    /// Does `cell` (as JSON) match? Numbers compare numerically, everything else as text.
+    /// An unknown key is an error naming the cell's fields.
+    pub fn matches(&self, cell: &Value) -> Result<bool> {
+        let Some(field) = cell.get(&self.key) else {
+            let known: Vec<String> = cell
+                .as_object()
+                .map(|o| o.keys().cloned().collect())
+                .unwrap_or_default();
+            bail!(
+                "--only {}: cells have no field {:?} (fields: {})",
+                self.key,
+                self.key,
+                known.join(", ")
+            );
+        };
+        Ok(match field {
+            Value::Number(n) => match (n.as_f64(), self.value.parse::<f64>()) {
+                (Some(a), Ok(b)) => (a - b).abs() <= 1e-9 * a.abs().max(1.0),
+                _ => false,
+            },
+            Value::String(s) => *s == self.value,
+            other => other.to_string() == self.value,
+        })
+    }
+}
+
+/// Has cell `k` of `dir` a stored result without error?
+fn cell_done(dir: &Path, k: usize) -> bool {
+    std::fs::read_to_string(cell_path(dir, k))
+        .ok()
+        .and_then(|t| serde_json::from_str::<CellResult<Value, Value>>(&t).ok())
+        .is_some_and(|r| r.row.is_some() && r.error.is_none())
+}
+
+/// The indices of the cells the command line asks to run.
+fn selected_cells<C: Serialize>(cells: &[C], args: &SweepArgs, dir: &Path) -> Result<Vec<usize>> {
+    let filters: Vec<CellFilter> = args
+        .only
+        .iter()
+        .map(|s| CellFilter::parse(s))
+        .collect::<Result<_>>()?;
+    let mut out = Vec::new();
+    for (k, c) in cells.iter().enumerate() {
+        let v = serde_json::to_value(c)?;
+        let mut keep = true;
+        for f in &filters {
+            keep &= f.matches(&v)?;
+        }
+        if keep && !(args.resume && cell_done(dir, k)) {
+            out.push(k);
+        }
+    }
+    Ok(out)
 }
 
 /// An experiment as a sweep of independent cells.
@@ -186,10 +267,11 @@ pub fn run_sweep<E: Experiment>(exp: &E, args: &SweepArgs) -> Result<PathBuf> {
         .num_threads(args.jobs.unwrap_or(0))
         .build()
         .context("building the worker pool")?;
+    let todo = selected_cells(&cells, args, &dir)?;
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new(cells.len() as u64)
+        ProgressBar::new(todo.len() as u64)
     };
     bar.set_style(
         ProgressStyle::with_template(
@@ -199,11 +281,9 @@ pub fn run_sweep<E: Experiment>(exp: &E, args: &SweepArgs) -> Result<PathBuf> {
     );
     bar.set_prefix(exp.name());
     let failures: Vec<String> = pool.install(|| {
-        cells
-            .par_iter()
-            .enumerate()
-            .filter_map(|(k, cell)| {
-                let r = run_one(exp, k, cell, &dir);
+        todo.par_iter()
+            .filter_map(|&k| {
+                let r = run_one(exp, k, &cells[k], &dir);
                 bar.inc(1);
                 r.err().map(|e| format!("cell {k}: {e:#}"))
             })
@@ -443,7 +523,49 @@ mod tests {
             emit_slurm: None,
             out: Some(out.to_path_buf()),
             quiet: true,
+            resume: false,
+            only: Vec::new(),
         }
+    }
+
+    #[test]
+    fn only_filters_match_fields_and_reject_unknown_keys() {
+        let cell = serde_json::json!({"camera": "frames", "env_lux": 50.0, "seed": 2});
+        let m = |s: &str| CellFilter::parse(s).unwrap().matches(&cell);
+        assert!(m("camera=frames").unwrap());
+        assert!(!m("camera=events").unwrap());
+        assert!(m("env_lux=50").unwrap());
+        assert!(!m("env_lux=5").unwrap());
+        assert!(m("seed=2").unwrap());
+        let e = m("lux=50").unwrap_err().to_string();
+        assert!(e.contains("no field") && e.contains("env_lux"), "{e}");
+        assert!(CellFilter::parse("camera").is_err());
+    }
+
+    #[test]
+    fn resume_reruns_only_failed_cells() {
+        let dir = tmpdir("resume");
+        run_sweep(&Squares, &args(&dir)).unwrap();
+        // Overwrite a finished cell's result with a marker: a resumed run must keep it.
+        let marker = CellResult::<(u32, u64), Value> {
+            index: 1,
+            cell: (1, 101),
+            row: Some(serde_json::json!({"square": 1000})),
+            error: None,
+        };
+        write_atomic(
+            &cell_path(&dir, 1),
+            serde_json::to_string(&marker).unwrap().as_bytes(),
+        )
+        .unwrap();
+        let mut a = args(&dir);
+        a.resume = true;
+        let todo = selected_cells(&Squares.cells(), &a, &dir).unwrap();
+        assert_eq!(todo, vec![4], "only the failed cell is run again");
+        run_sweep(&Squares, &a).unwrap();
+        let sum = std::fs::read_to_string(dir.join("sum.txt")).unwrap();
+        // 0 + 1000 (kept marker) + 4 + 9 + 25, cell 4 still fails.
+        assert_eq!(sum, "1038");
     }
 
     #[test]

@@ -47,6 +47,15 @@ impl From<ControllerArg> for ControllerConfig {
     }
 }
 
+/// How the controller follows setpoint steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ReferenceArg {
+    /// A 2 s sigmoid transition between setpoints (the controller's setpoint filter).
+    Sigmoid,
+    /// The raw step.
+    Step,
+}
+
 #[derive(Debug, Clone, Args)]
 pub struct FlyArgs {
     /// Built-in scenario (`hover`, `square`) or a scenario TOML file.
@@ -60,6 +69,9 @@ pub struct FlyArgs {
     pub lux: Option<f64>,
     #[arg(long, value_enum, default_value = "ndi")]
     pub controller: ControllerArg,
+    /// Reference through setpoint steps (RMSE is always to the stepped setpoints).
+    #[arg(long, value_enum, default_value = "sigmoid")]
+    pub reference: ReferenceArg,
     /// `onboard`: the paper's estimator; `truth`: the controller sees the true state.
     #[arg(long, value_enum, default_value = "onboard")]
     pub estimator: EstimatorMode,
@@ -89,6 +101,7 @@ impl FlyArgs {
             camera: Some(CameraArg::Frames),
             lux: Some(500.0),
             controller: ControllerArg::Ndi,
+            reference: ReferenceArg::Sigmoid,
             estimator: EstimatorMode::Onboard,
             estimator_config: None,
             seed: None,
@@ -121,7 +134,10 @@ pub fn options(a: &FlyArgs) -> Result<(FlightOptions, PathBuf)> {
         ))
     });
     let mut o = FlightOptions::new(sc);
-    o.controller = a.controller.into();
+    o.controller = match a.reference {
+        ReferenceArg::Sigmoid => crate::flight::with_sigmoid_reference(a.controller.into()),
+        ReferenceArg::Step => a.controller.into(),
+    };
     o.estimator = a.estimator;
     if let Some(p) = &a.estimator_config {
         let text = std::fs::read_to_string(p)

@@ -55,7 +55,12 @@ fn controller(c: &Cell) -> ControllerConfig {
     if c.allocation == "exact" {
         cfg.common_mut().allocation = AllocationMethod::Exact;
     }
-    cfg
+    // The step scenario tests saturation: its setpoint is taken raw.
+    if c.scenario == "step" {
+        cfg
+    } else {
+        crate::flight::with_sigmoid_reference(cfg)
+    }
 }
 
 impl Experiment for AblateController {
