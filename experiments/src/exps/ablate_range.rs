@@ -5,7 +5,7 @@
 //!    on the true state, as `ftq record` does) into `datasets/`, and reused by every setting.
 //! 2. Open loop: each log is replayed through the estimator under each setting; ATE (4-DoF
 //!    aligned), unaligned position error and the Sim(3) scale error |s - 1| are reported.
-//! 3. Closed loop: the same settings fly the hover with the onboard estimator in the loop.
+//! 3. Closed loop: the same settings fly the square with the onboard estimator in the loop.
 //!
 //! A setting is a list of estimator-config overrides (`dotted.key = json value`), applied to the
 //! serialized [`EstimatorConfig`] and parsed back, so an unknown key is an error naming it.
@@ -139,16 +139,22 @@ fn camera(c: &str) -> CameraChoice {
 impl AblateRange {
     /// The shared dataset for (camera, seed): recorded on first use (the ground-truth-controlled
     /// spinning hover), reused afterwards.
+    ///
+    /// Cells of one sweep that share a dataset run in parallel: the first records it while the
+    /// others wait on a per-dataset lock. Across processes (cluster tasks) each recorder writes
+    /// its own temporary file and the atomic rename publishes one of the identical copies.
     pub fn dataset(&self, dir: &Path, cam: &str, seed: u64) -> Result<PathBuf> {
         let path = dir
             .join("datasets")
             .join(format!("square-{cam}-seed{seed}.mcap"));
+        let lock = dataset_lock(&path);
+        let _guard = lock.lock().unwrap_or_else(|e| e.into_inner());
         if path.exists() {
             return Ok(path);
         }
         let sc =
             scenarios::with_overrides(scenarios::square(), Some(camera(cam)), None, Some(seed))?;
-        let tmp = path.with_extension("mcap.tmp");
+        let tmp = path.with_extension(format!("mcap.{}.tmp", std::process::id()));
         let mut o = FlightOptions::new(sc);
         o.estimator = EstimatorMode::Truth;
         o.log_path = Some(tmp.clone());
@@ -163,6 +169,18 @@ impl AblateRange {
         std::fs::rename(&tmp, &path).with_context(|| format!("renaming to {}", path.display()))?;
         Ok(path)
     }
+}
+
+/// The in-process lock of one dataset path.
+fn dataset_lock(path: &Path) -> std::sync::Arc<std::sync::Mutex<()>> {
+    use std::collections::HashMap;
+    use std::sync::{Arc, Mutex, OnceLock};
+    static LOCKS: OnceLock<Mutex<HashMap<PathBuf, Arc<Mutex<()>>>>> = OnceLock::new();
+    let mut map = LOCKS
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    map.entry(path.to_path_buf()).or_default().clone()
 }
 
 fn overrides_of(name: &str) -> Result<Vec<(&'static str, Value)>> {
