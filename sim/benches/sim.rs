@@ -6,7 +6,10 @@
 //! - `frames_spin_1s`: the same in the relaxed-hover spin after a failure (~22 rad/s), where the
 //!   motion blur needs ~50 temporal samples per frame;
 //! - `events_spin_100ms`: plant + IMU + range + event camera in the relaxed-hover spin,
-//!   100 ms (throughput reported in events per second of wall time).
+//!   100 ms (throughput reported in events per second of wall time), default (adaptive)
+//!   sampling; target >= 1x real time (< 100 ms);
+//! - `events_spin_100ms_uniform_baseline`: the same with the previous default schedule (uniform,
+//!   0.5 px per sample), the baseline of the speed-up in the same run.
 //!
 //! Run: `cargo bench -p ftq-sim --bench sim`.
 
@@ -14,6 +17,7 @@ use divan::Bencher;
 use divan::counter::ItemsCount;
 use ftq_core::msg::SensorMsg;
 use ftq_sim::dynamics::{paper_primary_axis, relaxed_hover};
+use ftq_sim::event_camera::{EventCameraParams, Sampling};
 use ftq_sim::world::TextureSpec;
 use ftq_sim::{CameraChoice, RigidBodyState, Scenario, Simulator};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -23,6 +27,10 @@ fn main() {
 }
 
 fn scenario(camera: CameraChoice) -> Scenario {
+    scenario_with(camera, EventCameraParams::default())
+}
+
+fn scenario_with(camera: CameraChoice, events: EventCameraParams) -> Scenario {
     let mut s = Scenario {
         seed: 1,
         duration_s: 1.0,
@@ -32,12 +40,17 @@ fn scenario(camera: CameraChoice) -> Scenario {
     s.start.hovering = true;
     s.start.position = [0.0, 0.0, 2.0];
     s.sensors.camera = camera;
+    s.sensors.event_camera = events;
     s
 }
 
 /// A simulator in the relaxed hover of a rotor-2 failure, and the equilibrium thrusts.
 fn spinning(camera: CameraChoice) -> (Simulator, [f64; 4]) {
-    let sc = scenario(camera);
+    spinning_with(camera, EventCameraParams::default())
+}
+
+fn spinning_with(camera: CameraChoice, events: EventCameraParams) -> (Simulator, [f64; 4]) {
+    let sc = scenario_with(camera, events);
     let n = paper_primary_axis(&sc.dynamics.vehicle, 2, 0.15);
     let eq = relaxed_hover(&sc.dynamics, 2, n).expect("relaxed hover");
     let mut sim = Simulator::new(&sc).expect("simulator");
@@ -92,5 +105,19 @@ fn events_spin_100ms(b: Bencher) {
     let n = fly(&mut probe, u, 100_000_000);
     b.counter(ItemsCount::new(n))
         .with_inputs(|| spinning(CameraChoice::Events))
+        .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 100_000_000));
+}
+
+#[divan::bench(sample_count = 1)]
+fn events_spin_100ms_uniform_baseline(b: Bencher) {
+    let old = EventCameraParams {
+        sampling: Sampling::Uniform,
+        max_px_per_sample: 0.5,
+        ..Default::default()
+    };
+    let (mut probe, u) = spinning_with(CameraChoice::Events, old.clone());
+    let n = fly(&mut probe, u, 100_000_000);
+    b.counter(ItemsCount::new(n))
+        .with_inputs(|| spinning_with(CameraChoice::Events, old.clone()))
         .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 100_000_000));
 }

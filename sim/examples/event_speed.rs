@@ -34,21 +34,40 @@ fn main() {
     }
     cam.advance(0, &h, &world).unwrap();
     let t = std::time::Instant::now();
-    let (mut n, mut s, mut noise) = (0, 0, 0);
+    let cpu0 = cpu_s();
+    let (mut n, mut s, mut noise, mut ms_px) = (0, 0, 0, 0.0);
     for k in 1..=(ms / 5) {
         n += cam.advance(k * 5_000_000, &h, &world).unwrap().len();
         s += cam.last_stats().samples;
         noise += cam.last_stats().noise_events;
+        ms_px += cam.last_stats().mean_samples;
     }
     let el = t.elapsed().as_secs_f64();
+    let cpu = cpu_s() - cpu0;
     let sim = ms as f64 * 1e-3;
     println!(
-        "spin {rate} rad/s, {lux} lux: {:.2} Mev/s sim, noise {:.3} Hz/px, {} samples, wall {:.3} s for {sim} s -> {:.2}x real time, {:.1} ns/px-sample",
+        "spin {rate} rad/s, {lux} lux: {:.2} Mev/s sim, noise {:.3} Hz/px, {} samples (mean per pixel {:.0}), wall {:.3} s for {sim} s -> {:.3}x real time, {:.1} ns/px-sample (wall, all cores); CPU {:.2} s -> {:.3}x real time per core",
         n as f64 / sim / 1e6,
         noise as f64 / sim / (346.0 * 260.0),
         s,
+        ms_px,
         el,
         sim / el,
-        el / (s as f64 * 346.0 * 260.0) * 1e9
+        el / (ms_px * 346.0 * 260.0) * 1e9,
+        cpu,
+        sim / cpu
     );
+}
+
+/// User + system CPU time of this process (s), from /proc (Linux; 0 elsewhere).
+fn cpu_s() -> f64 {
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            let rest = &s[s.rfind(')')? + 2..];
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+            Some(ticks / 100.0)
+        })
+        .unwrap_or(0.0)
 }

@@ -20,8 +20,8 @@
 //! interpolation of `y` between the two samples (ESIM, Rebecq et al., CoRL 2018), and `y_ref`
 //! moves by one threshold per event. `C_on`, `C_off` are drawn once per pixel from
 //! `N(C, sigma_C^2)` (fixed-pattern threshold mismatch). After an event the pixel is held in
-//! reset for the refractory period: crossings in that time are lost (the reference follows the
-//! input). Noise (v2e): a leak current moves `y_ref` down at `leak_rate_hz * C_on` per second,
+//! reset for the refractory period: crossings in that time are lost, the reference follows the
+//! input and is released at the input's level at the end of the period. Noise (v2e): a leak current moves `y_ref` down at `leak_rate_hz * C_on` per second,
 //! giving ON events at `leak_rate_hz` in a static pixel; shot-noise events are a Poisson process
 //! of rate `R(I) = R_dark (1 + (F - 1) I / (I + I_half))`, i.e. `R_dark` in the dark falling to
 //! `F R_dark` in bright light (v2e's intensity-dependent shot-noise rate with `F = 0.25`), each
@@ -31,13 +31,30 @@
 //!
 //! # Sampling
 //!
-//! The camera advances packet by packet. Inside a packet the sample instants are uniform, with
-//! their number chosen so that the largest image motion between two samples (probe pixels,
-//! summed over the recorded trajectory) stays below `max_px_per_sample` (default 0.5 px), and at
-//! least `min_sample_rate_hz`. Rows are processed in parallel (rayon); events of each sample
-//! interval are merged across rows and sorted by `(t, y, x)`, so the output is time-ordered and
-//! does not depend on the thread count.
+//! The camera advances packet by packet. The probe pixels (a 7 x 5 grid including the corners)
+//! give the largest image motion `D` over the packet, summed over the recorded trajectory, and
+//! the *probe schedule* has `n = max(ceil(D / max_px_per_sample), ceil(span min_sample_rate_hz))`
+//! uniform instants (at most `max_samples_per_packet`). The instants are taken from a global grid
+//! of `GRID n` uniform instants (`GRID` = 8):
 //!
+//! - `sampling = "adaptive"` (default): the array is cut into `tile_px` x `tile_px` tiles; the
+//!   motion `D_t` of each tile's four corners (pixel edges, same measure as the probes) gives its
+//!   own need `n_t`, and the tile takes every `floor(GRID n / n_t)`-th grid instant, so no interval
+//!   of the tile moves more than `max_px_per_sample` (the motion field of a ground plane is
+//!   smooth, its magnitude largest at a tile's corners). Under a spin about the optical axis the
+//!   motion grows with the radius and the array averages ~0.6 of the probe count;
+//! - `sampling = "uniform"`: every pixel takes every `GRID`-th instant (the probe schedule; the
+//!   reference the adaptive one is tested against).
+//!
+//! Between two samples a pixel's input is linear in time and everything above is exact for that
+//! ramp: the low-pass, the crossing times, and the end of the refractory period, where the
+//! reference is set to the interpolated level of that instant (so the event count does not
+//! depend on where the samples fall: 1 px per sample is within ~1 % of 0.5 px on the default
+//! scene at 20 rad/s, see `examples/sampling_check.rs` and the fidelity report). Each pixel runs
+//! over all its samples of the packet in one pass (its texture footprint stays in cache); tiles
+//! run in parallel (rayon) with their own random streams, and the packet's events are sorted by
+//! `(t, y, x, polarity)`, so the output is time-ordered and does not depend on the thread count.
+
 //! # Constants (defaults)
 //!
 //! | constant | value | source |
@@ -52,14 +69,20 @@
 //! | `R_dark` | 1 Hz per pixel | v2e-like dark shot-noise rate (DAVIS346 background activity in the dark is of this order) |
 //! | `F`, `I_half` | 0.25, 10 lux | v2e's shot-noise intensity factor; intensity normalization at 10 camera-side lux |
 //! | bus limit | 12 Mev/s | DAVIS346 data sheet |
+//! | `max_px_per_sample` | 1 px | sampling convergence: halving it changes the event count by ~1 % |
+//! | `min_sample_rate_hz` | 200 Hz | samples a static scene often enough for the noise and leak clocks |
+//! | `tile_px` | 16 px | tile side of the adaptive schedule (22 x 17 tiles on the 346 x 260 array: fine enough to follow the radial growth of a spin's motion, coarse enough that the corner motions cost little) |
+//! | `max_samples_per_packet` | 4000 | guard against absurd motion |
 
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::fastmath;
-use crate::render::{CameraGeometry, PoseHistory, RayPose, reflectance};
+use crate::render::{BodyPose, CameraGeometry, PoseHistory, RayPose, ground_hit};
 use crate::world::World;
+use ftq_core::camera::Camera;
 use ftq_core::msg::{CameraInfo, Event};
 use ftq_core::rng::Rng;
 use ftq_core::time::Nanos;
+use nalgebra::{Vector2, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -97,6 +120,21 @@ pub struct EventCameraParams {
     pub max_samples_per_packet: usize,
     /// Readout limit (events per second); 0 disables it.
     pub max_event_rate_hz: f64,
+    /// Sample schedule: per tile (`adaptive`, default) or one for the whole array (`uniform`).
+    pub sampling: Sampling,
+    /// Tile side (px) of the adaptive schedule.
+    pub tile_px: usize,
+}
+
+/// How the sample instants of a packet are chosen (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sampling {
+    /// Each tile gets the samples its own image motion needs.
+    #[default]
+    Adaptive,
+    /// Every pixel gets the samples the fastest probe needs (the reference schedule).
+    Uniform,
 }
 
 impl Default for EventCameraParams {
@@ -113,10 +151,12 @@ impl Default for EventCameraParams {
             shot_noise_rate_hz: 1.0,
             shot_noise_bright_factor: 0.25,
             shot_noise_half_lux: 10.0,
-            max_px_per_sample: 0.5,
+            max_px_per_sample: 1.0,
             min_sample_rate_hz: 200.0,
             max_samples_per_packet: 4000,
             max_event_rate_hz: 12e6,
+            sampling: Sampling::Adaptive,
+            tile_px: 16,
         }
     }
 }
@@ -158,6 +198,9 @@ impl EventCameraParams {
         positive("event_camera.max_px_per_sample", self.max_px_per_sample)?;
         positive("event_camera.min_sample_rate_hz", self.min_sample_rate_hz)?;
         non_negative("event_camera.max_event_rate_hz", self.max_event_rate_hz)?;
+        if !(1..=64).contains(&self.tile_px) {
+            return Err(invalid("event_camera.tile_px", "must be in 1..=64"));
+        }
         if self.max_samples_per_packet == 0 {
             return Err(invalid(
                 "event_camera.max_samples_per_packet",
@@ -188,7 +231,7 @@ struct Pixel {
 /// Statistics of one packet.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PacketStats {
-    /// Samples used.
+    /// Samples of the finest-sampled tile (the packet's global sample grid).
     pub samples: usize,
     /// Largest probe image motion over the packet (px).
     pub motion_px: f64,
@@ -198,13 +241,43 @@ pub struct PacketStats {
     pub noise_events: usize,
     /// Events lost to the readout limit.
     pub dropped_events: usize,
+    /// Samples per pixel averaged over the array (equal to `samples` with uniform sampling).
+    pub mean_samples: f64,
 }
 
-/// Per-row output of one packet.
-struct RowOut {
+/// A square block of pixels that shares one sample schedule per packet, with its pixels'
+/// state and its own random stream (so the output does not depend on which thread runs it).
+#[derive(Debug, Clone)]
+struct Tile {
+    x0: usize,
+    y0: usize,
+    w: usize,
+    pixels: Vec<Pixel>,
+    bearings: Vec<[f32; 3]>,
+    angles: Vec<f32>,
+    rng: Rng,
+    /// Indices of the tile's four corners in the camera's corner grid.
+    corners: [usize; 4],
+    /// Stride on the packet's global sample grid and largest corner motion (px), per packet.
+    stride: usize,
+    motion: f64,
+}
+
+/// One sample interval of a tile: its end's pose index, times and the low-pass constants of a
+/// pixel at the largest cut-off.
+#[derive(Debug, Clone, Copy)]
+struct Interval {
+    pose: usize,
+    ta: f64,
+    tb: f64,
+    dt: f32,
+    e_max: f32,
+    g_max: f32,
+}
+
+/// Per-tile output of one packet.
+struct TileOut {
     events: Vec<Event>,
-    /// `bounds[k]..bounds[k + 1]` are the events of sample interval `k`.
-    bounds: Vec<u32>,
     noise: usize,
 }
 
@@ -213,14 +286,30 @@ struct RowOut {
 pub struct EventCamera {
     params: EventCameraParams,
     geom: CameraGeometry,
-    pixels: Vec<Pixel>,
-    row_rngs: Vec<Rng>,
+    tiles: Vec<Tile>,
+    /// Tile-corner grid (image points at pixel edges) and their bearings.
+    corner_px: Vec<Vector2<f64>>,
+    corner_bc: Vec<Option<Vector3<f64>>>,
     drop_rng: Rng,
-    lod: Vec<f32>,
     /// Origin of the internal clock (ns) and the time of the last sample.
     origin_ns: Option<Nanos>,
     last_ns: Nanos,
     last_stats: PacketStats,
+}
+
+/// Subdivision of the probe schedule into the global grid the tiles pick their instants from.
+const GRID: usize = 8;
+
+/// Low-pass step factors `(E, G) = (e^-a, (1 - e^-a) / a)` for `a = 2 pi f_c dt`.
+#[inline(always)]
+fn lowpass_factors(a: f32) -> (f32, f32) {
+    let e = fastmath::exp(-a);
+    let g = if a > 1e-4 {
+        (1.0 - e) / a
+    } else {
+        1.0 - 0.5 * a
+    };
+    (e, g)
 }
 
 impl EventCamera {
@@ -240,14 +329,61 @@ impl EventCamera {
                 .gauss(params.threshold_off, s)
                 .max(0.3 * params.threshold_off) as f32;
         }
-        let row_rngs = (0..h).map(|y| rng.fork(1000 + y as u64)).collect();
+        let ts = params.tile_px;
+        let (ntx, nty) = (w.div_ceil(ts), h.div_ceil(ts));
+        let mut corner_px = Vec::with_capacity((ntx + 1) * (nty + 1));
+        for j in 0..=nty {
+            for i in 0..=ntx {
+                corner_px.push(Vector2::new(
+                    (i * ts).min(w) as f64 - 0.5,
+                    (j * ts).min(h) as f64 - 0.5,
+                ));
+            }
+        }
+        let corner_bc = corner_px
+            .iter()
+            .map(|q| geom.model.unproject(q).map(|b| b.normalize()))
+            .collect();
+        let mut tiles = Vec::with_capacity(ntx * nty);
+        for j in 0..nty {
+            for i in 0..ntx {
+                let (x0, y0) = (i * ts, j * ts);
+                let (tw, th) = (ts.min(w - x0), ts.min(h - y0));
+                let mut t = Tile {
+                    x0,
+                    y0,
+                    w: tw,
+                    pixels: Vec::with_capacity(tw * th),
+                    bearings: Vec::with_capacity(tw * th),
+                    angles: Vec::with_capacity(tw * th),
+                    rng: rng.fork(1000 + tiles.len() as u64),
+                    corners: [
+                        j * (ntx + 1) + i,
+                        j * (ntx + 1) + i + 1,
+                        (j + 1) * (ntx + 1) + i,
+                        (j + 1) * (ntx + 1) + i + 1,
+                    ],
+                    stride: 1,
+                    motion: 0.0,
+                };
+                for y in y0..y0 + th {
+                    for x in x0..x0 + tw {
+                        let k = y * w + x;
+                        t.pixels.push(pixels[k]);
+                        t.bearings.push(geom.bearings[k]);
+                        t.angles.push(geom.pixel_angle[k]);
+                    }
+                }
+                tiles.push(t);
+            }
+        }
         Ok(EventCamera {
             drop_rng: rng.fork(1),
             params,
             geom,
-            pixels,
-            row_rngs,
-            lod: Vec::new(),
+            tiles,
+            corner_px,
+            corner_bc,
             origin_ns: None,
             last_ns: 0,
             last_stats: PacketStats::default(),
@@ -279,10 +415,44 @@ impl EventCamera {
         self.origin_ns.map(|_| self.last_ns)
     }
 
-    #[inline(always)]
-    fn log_input(&self, refl: f32, env_lux: f32) -> (f32, f32) {
-        let i = refl * env_lux + self.params.dark_current_lux as f32;
-        (fastmath::ln(i), i)
+    /// First call: every pixel adapted to the scene at `pose` (no events).
+    fn initialize(&mut self, pose: &BodyPose, world: &World, t_ns: Nanos) {
+        let period = world.texture.period_m();
+        let rp = self.geom.ray_pose(pose, period);
+        let tex = &world.texture;
+        let (env, dark) = (world.env_lux as f32, self.params.dark_current_lux as f32);
+        let w = self.geom.width();
+        let ts = self.params.tile_px;
+        let ntx = w.div_ceil(ts);
+        let mut rng = self.drop_rng.fork(7);
+        let rate = self.params.shot_noise_rate_hz;
+        // Row-major over the array, so the noise phases do not depend on the tiling.
+        for y in 0..self.geom.height() {
+            for x in 0..w {
+                let tile = &mut self.tiles[(y / ts) * ntx + x / ts];
+                let k = (y - tile.y0) * tile.w + (x - tile.x0);
+                let b = &tile.bearings[k];
+                let refl = match ground_hit(b, &rp) {
+                    Some((hx, hy, t, cos)) => tex
+                        .sampler(tex.lod(t * tile.angles[k] / cos.sqrt()))
+                        .sample(hx, hy),
+                    None => tex.mean() as f32,
+                };
+                let xl = fastmath::ln(refl * env + dark);
+                let p = &mut tile.pixels[k];
+                p.x = xl;
+                p.y = xl;
+                p.y_ref = xl;
+                p.refractory_until = f64::MIN;
+                p.next_noise = if rate > 0.0 {
+                    -rng.uniform().max(1e-300).ln() / rate
+                } else {
+                    f64::INFINITY
+                };
+            }
+        }
+        self.origin_ns = Some(t_ns);
+        self.last_ns = t_ns;
     }
 
     /// Advance to `t_ns`, returning the time-ordered events in `(last, t_ns]`. The first call
@@ -302,28 +472,7 @@ impl EventCamera {
             ));
         };
         let Some(origin) = self.origin_ns else {
-            let rp = self.geom.ray_pose(&pose_end, period);
-            let mut lod = std::mem::take(&mut self.lod);
-            self.geom.lod_map(&rp, &world.texture, &mut lod);
-            let mut rng = self.drop_rng.fork(7);
-            let rate = self.params.shot_noise_rate_hz;
-            for i in 0..self.pixels.len() {
-                let r = reflectance(&self.geom.bearings[i], lod[i], &rp, &world.texture);
-                let (x, _) = self.log_input(r, env);
-                let p = &mut self.pixels[i];
-                p.x = x;
-                p.y = x;
-                p.y_ref = x;
-                p.refractory_until = f64::MIN;
-                p.next_noise = if rate > 0.0 {
-                    -rng.uniform().max(1e-300).ln() / rate
-                } else {
-                    f64::INFINITY
-                };
-            }
-            self.lod = lod;
-            self.origin_ns = Some(t_ns);
-            self.last_ns = t_ns;
+            self.initialize(&pose_end, world, t_ns);
             return Ok(Vec::new());
         };
         if t_ns < self.last_ns {
@@ -337,19 +486,54 @@ impl EventCamera {
         }
         let t0 = self.last_ns;
         let pose_start = history.at(t0).unwrap_or(pose_end);
+        // Image motion over the packet, summed over the recorded poses inside it: at the probe
+        // pixels (the global bound) and at every tile corner.
+        let adaptive = self.params.sampling == Sampling::Adaptive;
         let mut motion = 0.0;
+        let mut corner_motion = vec![0.0; self.corner_px.len()];
         let mut prev = pose_start;
         for t in history.times_between(t0, t_ns).chain(std::iter::once(t_ns)) {
             let p = history.at(t).unwrap_or(pose_end);
             motion += self.geom.probe_motion(&prev, &p);
+            if adaptive {
+                self.geom.points_motion(
+                    &self.corner_px,
+                    &self.corner_bc,
+                    &prev,
+                    &p,
+                    &mut corner_motion,
+                );
+            }
             prev = p;
         }
         let span_s = (t_ns - t0) as f64 * 1e-9;
         let p = &self.params;
-        let n = ((motion / p.max_px_per_sample).ceil() as usize)
-            .max((span_s * p.min_sample_rate_hz).ceil() as usize)
-            .clamp(1, p.max_samples_per_packet);
-        // Sample instants (ns) and poses.
+        let count = |m: f64| {
+            ((m / p.max_px_per_sample).ceil() as usize)
+                .max((span_s * p.min_sample_rate_hz).ceil() as usize)
+                .clamp(1, p.max_samples_per_packet)
+        };
+        let n_probe = count(motion);
+        // Global grid of `n = GRID n_probe` instants; the probe (uniform) schedule takes every
+        // GRID-th, a tile whose largest corner motion needs `n_t` samples every
+        // `floor(n / n_t)`-th (never coarser than its need, at most 1/GRID finer).
+        let n = GRID * n_probe;
+        let mut pixel_samples = 0usize;
+        for tile in self.tiles.iter_mut() {
+            tile.stride = if adaptive {
+                let m = tile
+                    .corners
+                    .iter()
+                    .map(|&c| corner_motion[c])
+                    .fold(0.0, f64::max);
+                tile.motion = m;
+                (n / count(m)).clamp(1, n)
+            } else {
+                GRID
+            };
+            pixel_samples += n.div_ceil(tile.stride) * tile.pixels.len();
+        }
+        // Global sample instants (ns) and poses (pose `k` is the end of global interval `k`).
         let times: Vec<Nanos> = (0..=n)
             .map(|k| t0 + (((t_ns - t0) as f64) * k as f64 / n as f64).round() as Nanos)
             .collect();
@@ -360,15 +544,8 @@ impl EventCamera {
                     .ray_pose(&history.at(t).unwrap_or(pose_end), period)
             })
             .collect();
-        let mut lod = std::mem::take(&mut self.lod);
-        self.geom.lod_map(
-            &self.geom.ray_pose(&pose_end, period),
-            &world.texture,
-            &mut lod,
-        );
+        let pose_lod = self.geom.ray_pose(&pose_end, period);
 
-        let w = self.geom.width();
-        let geom = &self.geom;
         let tex = &world.texture;
         let params = &self.params;
         let origin_s = |t: Nanos| (t - origin) as f64 * 1e-9;
@@ -380,110 +557,147 @@ impl EventCamera {
         let refr = params.refractory_s;
         let r_dark = params.shot_noise_rate_hz;
         let (fac, half) = (params.shot_noise_bright_factor, params.shot_noise_half_lux);
-        let lodr = &lod;
+        let sky = (tex.num_levels() - 1) as f32;
+        let mean_refl = tex.mean() as f32;
 
-        let rows: Vec<RowOut> = self
-            .pixels
-            .par_chunks_mut(w)
-            .zip(self.row_rngs.par_iter_mut())
-            .enumerate()
-            .map(|(y, (row, rng))| {
-                let mut out = RowOut {
+        let outs: Vec<TileOut> = self
+            .tiles
+            .par_iter_mut()
+            .map(|tile| {
+                let mut out = TileOut {
                     events: Vec::new(),
-                    bounds: Vec::with_capacity(n + 1),
                     noise: 0,
                 };
-                out.bounds.push(0);
-                let base = y * w;
-                for k in 0..n {
-                    let (ta, tb) = (ts[k], ts[k + 1]);
-                    let dt = (tb - ta) as f32;
-                    let pose = &poses[k];
-                    for (xi, px) in row.iter_mut().enumerate() {
-                        let i = base + xi;
-                        let refl = reflectance(&geom.bearings[i], lodr[i], pose, tex);
+                // The tile's sample schedule.
+                let mut ivs = Vec::with_capacity(n.div_ceil(tile.stride));
+                let mut ka = 0;
+                while ka < n {
+                    let kb = (ka + tile.stride).min(n);
+                    let dt = (ts[kb] - ts[ka]) as f32;
+                    let (e_max, g_max) = lowpass_factors(two_pi * f_max * dt);
+                    ivs.push(Interval {
+                        pose: kb - 1,
+                        ta: ts[ka],
+                        tb: ts[kb],
+                        dt,
+                        e_max,
+                        g_max,
+                    });
+                    ka = kb;
+                }
+                let rng = &mut tile.rng;
+                for (k, px) in tile.pixels.iter_mut().enumerate() {
+                    let b = &tile.bearings[k];
+                    let lod = match ground_hit(b, &pose_lod) {
+                        Some((_, _, t, cos)) => tex.lod(t * tile.angles[k] / cos.sqrt()),
+                        None => sky,
+                    };
+                    let sampler = tex.sampler(lod);
+                    let (xi, yi) = ((tile.x0 + k % tile.w) as u16, (tile.y0 + k / tile.w) as u16);
+                    let mut st = *px;
+                    for iv in &ivs {
+                        let (ta, tb, dt) = (iv.ta, iv.tb, iv.dt);
+                        let refl = match ground_hit(b, &poses[iv.pose]) {
+                            Some((hx, hy, _, _)) => sampler.sample(hx, hy),
+                            None => mean_refl,
+                        };
                         let inten = refl * env + dark;
                         let x1 = fastmath::ln(inten);
-                        let fc = (k_bw * inten).min(f_max);
-                        let a = two_pi * fc * dt;
-                        let e = fastmath::exp(-a);
-                        let g = if a > 1e-4 {
-                            (1.0 - e) / a
+                        let fc = k_bw * inten;
+                        let (e, g) = if fc >= f_max {
+                            (iv.e_max, iv.g_max)
                         } else {
-                            1.0 - 0.5 * a
+                            lowpass_factors(two_pi * fc * dt)
                         };
-                        let (x0, y0) = (px.x, px.y);
+                        let (x0, y0) = (st.x, st.y);
                         let y1 = x1 + (y0 - x0) * e - (x1 - x0) * g;
-                        px.x = x1;
-                        px.y = y1;
-                        px.y_ref -= leak * px.c_on * dt;
-                        if tb <= px.refractory_until {
-                            px.y_ref = y1;
+                        st.x = x1;
+                        st.y = y1;
+                        st.y_ref -= leak * st.c_on * dt;
+                        if tb <= st.refractory_until {
+                            // In reset for the whole interval: the reference follows the input.
+                            st.y_ref = y1;
                         } else {
+                            let dy = y1 - y0;
+                            let lerp = |t: f64| y0 + dy * ((t - ta) / (tb - ta)) as f32;
+                            if st.refractory_until > ta {
+                                // Released inside the interval, at the level of that instant.
+                                st.y_ref = lerp(st.refractory_until);
+                            }
                             loop {
-                                let d = y1 - px.y_ref;
-                                let (target, pol) = if d >= px.c_on {
-                                    (px.y_ref + px.c_on, true)
-                                } else if -d >= px.c_off {
-                                    (px.y_ref - px.c_off, false)
+                                let d = y1 - st.y_ref;
+                                let (target, pol) = if d >= st.c_on {
+                                    (st.y_ref + st.c_on, true)
+                                } else if -d >= st.c_off {
+                                    (st.y_ref - st.c_off, false)
                                 } else {
                                     break;
                                 };
-                                let dy = y1 - y0;
                                 let frac = if dy.abs() > 1e-12 {
                                     ((target - y0) / dy).clamp(0.0, 1.0)
                                 } else {
                                     1.0
                                 };
-                                let te = ta + (tb - ta) * frac as f64;
-                                px.y_ref = target;
-                                if te >= px.refractory_until {
-                                    px.refractory_until = te + refr;
-                                    out.events.push(Event {
-                                        t_ns: origin + (te * 1e9).round() as Nanos,
-                                        x: xi as u16,
-                                        y: y as u16,
-                                        polarity: pol,
-                                    });
+                                let te = (ta + (tb - ta) * frac as f64).max(st.refractory_until);
+                                out.events.push(Event {
+                                    t_ns: origin + (te * 1e9).round() as Nanos,
+                                    x: xi,
+                                    y: yi,
+                                    polarity: pol,
+                                });
+                                st.refractory_until = te + refr;
+                                if st.refractory_until >= tb {
+                                    st.y_ref = y1;
+                                    break;
                                 }
+                                st.y_ref = lerp(st.refractory_until);
                             }
                         }
                         // Shot noise: thinning of a rate-R_dark Poisson process.
-                        while px.next_noise <= tb {
-                            let te = px.next_noise.max(ta);
+                        while st.next_noise <= tb {
+                            let te = st.next_noise.max(ta);
                             let i_lux = inten as f64;
                             let keep = 1.0 + (fac - 1.0) * i_lux / (i_lux + half);
-                            if rng.uniform() < keep && te >= px.refractory_until {
+                            if rng.uniform() < keep && te >= st.refractory_until {
                                 let pol = rng.uniform() < 0.5;
-                                px.y_ref += if pol { px.c_on } else { -px.c_off };
-                                px.refractory_until = te + refr;
+                                st.y_ref += if pol { st.c_on } else { -st.c_off };
+                                st.refractory_until = te + refr;
                                 out.noise += 1;
                                 out.events.push(Event {
                                     t_ns: origin + (te * 1e9).round() as Nanos,
-                                    x: xi as u16,
-                                    y: y as u16,
+                                    x: xi,
+                                    y: yi,
                                     polarity: pol,
                                 });
                             }
-                            px.next_noise += -rng.uniform().max(1e-300).ln() / r_dark;
+                            st.next_noise += -rng.uniform().max(1e-300).ln() / r_dark;
                         }
                     }
-                    out.bounds.push(out.events.len() as u32);
+                    *px = st;
                 }
                 out
             })
             .collect();
-        self.lod = lod;
 
-        let total: usize = rows.iter().map(|r| r.events.len()).sum();
-        let noise: usize = rows.iter().map(|r| r.noise).sum();
+        let total: usize = outs.iter().map(|r| r.events.len()).sum();
+        let noise: usize = outs.iter().map(|r| r.noise).sum();
         let mut events = Vec::with_capacity(total);
-        for k in 0..n {
-            let start = events.len();
-            for r in &rows {
-                events.extend_from_slice(&r.events[r.bounds[k] as usize..r.bounds[k + 1] as usize]);
-            }
-            events[start..].sort_unstable_by_key(|e| (e.t_ns, e.y, e.x, e.polarity));
+        for o in &outs {
+            events.extend_from_slice(&o.events);
+        }
+        drop(outs);
+        // Time order; ties by pixel and polarity, so the order is a function of the events
+        // alone (not of the tiling or the thread count).
+        let (w, h) = (self.geom.width(), self.geom.height());
+        if w <= 1 << 9 && h <= 1 << 9 && t_ns - t0 < 1 << 44 {
+            events.par_sort_unstable_by_key(|e| {
+                (((e.t_ns - t0) as u64) << 19)
+                    | ((e.y as u64) << 10)
+                    | ((e.x as u64) << 1)
+                    | e.polarity as u64
+            });
+        } else {
+            events.par_sort_unstable_by_key(|e| (e.t_ns, e.y, e.x, e.polarity));
         }
         // Readout limit.
         let mut dropped = 0;
@@ -499,11 +713,12 @@ impl EventCamera {
         }
         self.last_ns = t_ns;
         self.last_stats = PacketStats {
-            samples: n,
+            samples: n_probe,
             motion_px: motion,
             signal_events: total - noise,
             noise_events: noise,
             dropped_events: dropped,
+            mean_samples: pixel_samples as f64 / (w * h) as f64,
         };
         Ok(events)
     }
@@ -568,6 +783,70 @@ mod tests {
         assert!(sb >= 2 * sa - 4, "{sa} {sb}");
         let rel = (a.len() as f64 - b.len() as f64).abs() / b.len() as f64;
         assert!(rel < 0.05, "{} vs {} events ({rel})", a.len(), b.len());
+    }
+
+    #[test]
+    fn adaptive_schedule_matches_the_uniform_one() {
+        let uniform = EventCameraParams {
+            sampling: Sampling::Uniform,
+            ..EventCameraParams::noise_free()
+        };
+        let (a, sa) = run(EventCameraParams::noise_free(), 500.0, 10.0, 20);
+        let (u, su) = run(uniform, 500.0, 10.0, 20);
+        assert_eq!(sa, su, "same probe schedule");
+        let rel = (a.len() as f64 - u.len() as f64).abs() / u.len() as f64;
+        assert!(
+            rel < 0.03,
+            "{} adaptive vs {} uniform events ({rel})",
+            a.len(),
+            u.len()
+        );
+        // Per pixel, the adaptive schedule is never coarser than the uniform one where it matters:
+        // the corner pixels (fastest) see as many events either way.
+        let corner = |ev: &[Event]| ev.iter().filter(|e| e.x < 16 && e.y < 16).count() as f64;
+        let rc = (corner(&a) - corner(&u)).abs() / corner(&u).max(1.0);
+        assert!(rc < 0.05, "corner tile {} vs {}", corner(&a), corner(&u));
+    }
+
+    #[test]
+    fn sampling_is_a_config_key() {
+        let p: EventCameraParams = toml::from_str("sampling = \"uniform\"").unwrap();
+        assert_eq!(p.sampling, Sampling::Uniform);
+        assert!(toml::from_str::<EventCameraParams>("sampling = \"fast\"").is_err());
+        let bad = EventCameraParams {
+            tile_px: 0,
+            ..Default::default()
+        };
+        assert!(bad.validate().unwrap_err().to_string().contains("tile_px"));
+    }
+
+    #[test]
+    fn adaptive_schedule_samples_the_centre_less() {
+        let params = EventCameraParams::noise_free();
+        let tex = Texture::procedural(4, 256, 0.02, 0.16).unwrap();
+        let world = World::new(tex, 500.0).unwrap();
+        let mut cam = EventCamera::new(&reference_event_camera(), params, Rng::new(9)).unwrap();
+        let h = spin_history(20.0, 10);
+        cam.advance(0, &h, &world).unwrap();
+        cam.advance(5_000_000, &h, &world).unwrap();
+        let s = cam.last_stats();
+        // Motion grows with the radius: on average well under the fastest pixel's count, but
+        // every tile at least as fine as its own corners' motion requires.
+        assert!(s.mean_samples < 0.8 * s.samples as f64, "{s:?}");
+        assert!(s.mean_samples > 0.2 * s.samples as f64, "{s:?}");
+        let mut slowest = f64::INFINITY;
+        for t in &cam.tiles {
+            let samples = (GRID * s.samples).div_ceil(t.stride);
+            assert!(
+                samples as f64 * cam.params.max_px_per_sample >= t.motion,
+                "tile at ({}, {}): {samples} samples for {} px",
+                t.x0,
+                t.y0,
+                t.motion
+            );
+            slowest = slowest.min(t.motion);
+        }
+        assert!(slowest < 0.3 * s.motion_px, "{slowest} vs {}", s.motion_px);
     }
 
     #[test]

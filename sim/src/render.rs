@@ -249,6 +249,36 @@ impl CameraGeometry {
         max
     }
 
+    /// Image displacement (px) between body poses `a` and `b` of the ground points seen at the
+    /// image points `px` (with their camera-axes bearings `bc`, `None` if they cannot be
+    /// unprojected), added to `acc`. The same measure as [`CameraGeometry::probe_motion`], per point.
+    pub fn points_motion(
+        &self,
+        px: &[Vector2<f64>],
+        bc: &[Option<Vector3<f64>>],
+        a: &BodyPose,
+        b: &BodyPose,
+        acc: &mut [f64],
+    ) {
+        let (ra, pa) = self.camera_pose(a);
+        let (rb, pb) = self.camera_pose(b);
+        let rbt = rb.transpose();
+        let f = self.focal_scale();
+        for ((q, bc), acc) in px.iter().zip(bc).zip(acc.iter_mut()) {
+            let Some(bc) = bc else { continue };
+            let d = ra * bc;
+            if d.z >= -1e-6 || pa.z <= 0.0 {
+                continue;
+            }
+            let x = pa + d * (-pa.z / d.z);
+            let pc = rbt * (x - pb);
+            *acc += match self.model.project(&pc) {
+                Some(p) => (p - q).norm(),
+                None => f * bc.angle(&pc),
+            };
+        }
+    }
+
     /// A focal length scale (px per rad) of the model near the centre.
     pub fn focal_scale(&self) -> f64 {
         let c = Vector2::new(self.width() as f64 / 2.0, self.height() as f64 / 2.0);

@@ -33,7 +33,7 @@
 //! [sensors.imu]                # any ImuParams field, e.g. rate_hz = 200.0
 //! [sensors.range]
 //! [sensors.frame_camera]
-//! [sensors.event_camera]
+//! [sensors.event_camera]      # e.g. sampling = "adaptive" (default) or "uniform"
 //! [ground]                     # TextureSpec: kind = "procedural" (seed, size, texel_m,
 //!                              # mean_reflectance) or "png" (path, texel_m, mean_reflectance)
 //! [dynamics]                   # DynamicsParams (vehicle, motor_time_constant_s, ...)

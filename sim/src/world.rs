@@ -368,6 +368,32 @@ impl Texture {
         a + (b - a) * f
     }
 
+    /// The trilinear filter of [`Texture::sample_lod`] at a fixed level of detail, with the level
+    /// lookups hoisted (for inner loops that read many points at one `lod`).
+    #[inline]
+    pub fn sampler(&self, lod: f32) -> LodSampler<'_> {
+        let l0 = crate::fastmath::floor_i(lod).max(0);
+        let f = lod - l0 as f32;
+        let l0 = (l0 as usize).min(self.levels.len() - 1);
+        let level = |l: usize| {
+            let (w, h, d) = &self.levels[l];
+            LevelRef {
+                data: d,
+                w: *w,
+                wm: *w as i32 - 1,
+                hm: *h as i32 - 1,
+                s: 1.0 / (1u32 << l) as f32 / self.texel_m as f32,
+            }
+        };
+        let fine = level(l0);
+        let coarse = if f <= 1e-3 || l0 + 1 >= self.levels.len() {
+            None
+        } else {
+            Some(level(l0 + 1))
+        };
+        LodSampler { fine, coarse, f }
+    }
+
     /// Trilinear sample of the reflectance at `(x, y)` for a footprint of `footprint_m`.
     #[inline]
     pub fn sample(&self, x: f64, y: f64, footprint_m: f64) -> f32 {
@@ -385,6 +411,58 @@ impl Texture {
             self.levels[0].0 as f64 * self.texel_m,
             self.levels[0].1 as f64 * self.texel_m,
         )
+    }
+}
+
+/// One mip level, ready for bilinear reads in world metres.
+#[derive(Debug, Clone, Copy)]
+struct LevelRef<'a> {
+    data: &'a [f32],
+    w: usize,
+    wm: i32,
+    hm: i32,
+    /// Texels of this level per metre.
+    s: f32,
+}
+
+impl LevelRef<'_> {
+    #[inline(always)]
+    fn bilinear(&self, x: f32, y: f32) -> f32 {
+        let x = x * self.s - 0.5;
+        let y = y * self.s - 0.5;
+        let (xi, yi) = (crate::fastmath::floor_i(x), crate::fastmath::floor_i(y));
+        let (fx, fy) = (x - xi as f32, y - yi as f32);
+        let (xa, xb) = ((xi & self.wm) as usize, ((xi + 1) & self.wm) as usize);
+        let (ya, yb) = (
+            (yi & self.hm) as usize * self.w,
+            ((yi + 1) & self.hm) as usize * self.w,
+        );
+        let d = self.data;
+        let (a, b, c, e) = (d[ya + xa], d[ya + xb], d[yb + xa], d[yb + xb]);
+        let top = a + (b - a) * fx;
+        let bot = c + (e - c) * fx;
+        top + (bot - top) * fy
+    }
+}
+
+/// Trilinear texture reads at one level of detail ([`Texture::sampler`]).
+#[derive(Debug, Clone, Copy)]
+pub struct LodSampler<'a> {
+    fine: LevelRef<'a>,
+    coarse: Option<LevelRef<'a>>,
+    f: f32,
+}
+
+impl LodSampler<'_> {
+    /// Reflectance at world point `(x, y)` (m, wrapped into the period as for
+    /// [`Texture::sample_lod`]).
+    #[inline(always)]
+    pub fn sample(&self, x: f32, y: f32) -> f32 {
+        let a = self.fine.bilinear(x, y);
+        match &self.coarse {
+            Some(c) => a + (c.bilinear(x, y) - a) * self.f,
+            None => a,
+        }
     }
 }
 
