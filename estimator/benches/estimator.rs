@@ -1,130 +1,207 @@
-//! Speed of the whole estimator on a simulated spinning flight with frames (single thread: the
-//! estimator and its front-end use no threads).
+//! Speed of the whole estimator (front-end, bookkeeping, triangulation, back-end, CF, KFs) on
+//! simulated spinning flights, single thread.
 //!
 //! `cargo bench -p ftq-estimator --bench estimator`
 //!
-//! Before divan's table, one replay prints the per-stage wall-clock times and the real-time
-//! factor (log duration / wall time). Divan then times:
-//! - `replay_frames`: the whole estimator (front-end, triangulation, back-end, CF, KFs) with
-//!   `configs/fast.toml`; `replay_frames_paper_frontend` with the paper's front-end settings;
-//! - `replay_filters_only`: the same log with the VIO off (CF + KFs), the baseline;
+//! Every replay runs inside a 1-thread rayon pool (the generic solver path of ftq-solver uses
+//! rayon; the estimator itself starts no threads), so the numbers are single-thread numbers.
+//!
+//! Before divan's table, one replay per (camera, back-end) prints the per-stage breakdown of
+//! [`ftq_estimator::StageTimes`] and the real-time factor (sensor seconds / wall seconds); the
+//! factor by on-CPU time of the replaying thread (`/proc/thread-self/schedstat`) is printed
+//! beside it, which is what the wall factor would be on an idle core (the machine is shared).
+//! Divan then times:
+//! - `replay::{frames,events}_{ground_pose,smoother}`: whole replays, default configuration
+//!   (the paper's front-end settings) with `vio.backend` set;
+//! - `replay::frames_fast_profile`: `configs/fast.toml` (cheaper KLT), `ground_pose`;
+//! - `replay::filters_only`: the frames log with the VIO off (CF + KFs), the baseline;
 //! - `cf_step`, `estimate_at`: one 200 Hz filter step and one controller query.
+//!
+//! Logs: 3 s of frames (150 frames) and 1 s of events (50 event frames, ~10 M events),
+//! spinning at 22 rad/s after a 0.5 s spin-up at 2 m, 500 lux. The event log takes minutes to
+//! simulate, so it is cached as MCAP in Cargo's target tmp dir
+//! (`target/tmp/ftq_estimator_bench_events_*.mcap`; delete it to re-simulate).
 #[path = "../tests/common/mod.rs"]
 mod common;
 
 use common::{FlightSpec, spinning_flight};
 use ftq_core::msg::Streams;
 use ftq_estimator::cf::{CfConfig, ComplementaryFilter};
-use ftq_estimator::replay::{ReplayOptions, replay};
-use ftq_estimator::{EstimatorConfig, build_estimator};
+use ftq_estimator::pipeline::BackendKind;
+use ftq_estimator::replay::{ReplayOptions, ReplayReport, replay};
+use ftq_estimator::{EstimatorConfig, FrontendKind, build_estimator};
 use std::sync::OnceLock;
 
-const SECONDS: f64 = 2.0;
+const FRAMES_S: f64 = 3.0;
+const EVENTS_S: f64 = 1.0;
+const SPIN_UP_S: f64 = 0.5;
 
-fn log() -> &'static Streams {
+fn spec(duration_s: f64, frames: bool) -> FlightSpec {
+    FlightSpec {
+        duration_s,
+        spin_up_s: SPIN_UP_S,
+        frames,
+        events: !frames,
+        ..FlightSpec::default()
+    }
+}
+
+fn frames_log() -> &'static Streams {
+    static LOG: OnceLock<Streams> = OnceLock::new();
+    LOG.get_or_init(|| spinning_flight(&spec(FRAMES_S, true)))
+}
+
+fn events_log() -> &'static Streams {
     static LOG: OnceLock<Streams> = OnceLock::new();
     LOG.get_or_init(|| {
-        spinning_flight(&FlightSpec {
-            duration_s: SECONDS,
-            frames: true,
-            ..FlightSpec::default()
-        })
+        let s = spec(EVENTS_S, false);
+        let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!(
+            "ftq_estimator_bench_events_{}s_spinup{}_seed{}_{}lux.mcap",
+            s.duration_s, s.spin_up_s, s.seed, s.lux
+        ));
+        if let Ok(log) = ftq_data::read_mcap(&path, &Default::default())
+            && log.report.end == ftq_data::LogEnd::Complete
+            && !log.streams.events.is_empty()
+        {
+            return log.streams;
+        }
+        eprintln!(
+            "simulating {} s of events (cached in {})",
+            s.duration_s,
+            path.display()
+        );
+        let log = spinning_flight(&s);
+        if let Err(e) = ftq_data::write_streams(&path, &log, Default::default()) {
+            eprintln!("warning: could not cache the event log: {e}");
+        }
+        log
     })
 }
 
-/// `paper`: the paper's front-end settings; otherwise `configs/fast.toml`.
-fn config(vio: bool) -> EstimatorConfig {
-    config_profile(vio, false)
+fn log(frontend: FrontendKind) -> &'static Streams {
+    match frontend {
+        FrontendKind::Frames => frames_log(),
+        FrontendKind::Events => events_log(),
+    }
 }
 
-fn config_profile(vio: bool, paper: bool) -> EstimatorConfig {
-    let mut cfg = if paper {
-        EstimatorConfig::default()
-    } else {
+fn pool() -> &'static rayon::ThreadPool {
+    static POOL: OnceLock<rayon::ThreadPool> = OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("a 1-thread rayon pool")
+    })
+}
+
+fn config(frontend: FrontendKind, backend: BackendKind, fast: bool, vio: bool) -> EstimatorConfig {
+    let mut cfg = if fast {
         EstimatorConfig::from_toml_str(include_str!("../configs/fast.toml")).unwrap()
+    } else {
+        EstimatorConfig::default()
     };
-    cfg.height.p_rinb = [0.0, 0.0, -0.03];
+    let sp = spec(1.0, true);
+    cfg.d_ba = sp.vehicle.d_ba;
+    cfg.height.p_rinb = sp.range.p_SinB;
     cfg.vio.enabled = vio;
+    cfg.vio.frontend = frontend;
+    cfg.vio.backend = backend;
     cfg
 }
 
+/// One replay in the 1-thread pool; also returns the replaying thread's on-CPU seconds.
+fn run(cfg: &EstimatorConfig) -> (ReplayReport, Option<f64>) {
+    let s = log(cfg.vio.frontend);
+    pool().install(|| {
+        let est = build_estimator(cfg, s).unwrap();
+        let c0 = thread_cpu_s();
+        let rep = replay(s, est, &ReplayOptions::default()).unwrap();
+        let cpu = thread_cpu_s().zip(c0).map(|(b, a)| b - a);
+        (rep, cpu)
+    })
+}
+
+/// On-CPU time of the calling thread (Linux schedstat, ns), when available.
+fn thread_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+fn report(frontend: FrontendKind, backend: BackendKind, fast: bool) {
+    let cfg = config(frontend, backend, fast, true);
+    let (rep, cpu) = run(&cfg);
+    let t = rep.timing;
+    eprintln!(
+        "\n== {frontend:?}, backend {backend:?}{}: {} poses, ATE {:.4} m, yaw max {:.2} deg; \
+         {:.1}x real time (wall), {}",
+        if fast { ", configs/fast.toml" } else { "" },
+        rep.stats.vio_poses,
+        rep.score.map_or(f64::NAN, |s| s.ate_m),
+        rep.score.map_or(f64::NAN, |s| s.yaw_err_max_deg),
+        t.realtime_factor(),
+        cpu.map_or("no CPU clock".into(), |c| format!(
+            "{:.1}x by on-CPU time ({:.3} s)",
+            t.sim_s / c,
+            c
+        )),
+    );
+    eprintln!("{t}");
+}
+
 fn main() {
-    let s = log();
-    for paper in [true, false] {
-        report(s, paper);
+    for frontend in [FrontendKind::Frames, FrontendKind::Events] {
+        for backend in [BackendKind::GroundPose, BackendKind::Smoother] {
+            report(frontend, backend, false);
+        }
     }
+    report(FrontendKind::Frames, BackendKind::GroundPose, true);
+    eprintln!();
     divan::main();
 }
 
-fn report(s: &Streams, paper: bool) {
-    let rep = replay(
-        s,
-        build_estimator(&config_profile(true, paper), s).unwrap(),
-        &ReplayOptions::default(),
-    )
-    .unwrap();
-    let t = rep.vio_timings.unwrap_or_default();
-    let per_frame = |x: f64| 1e3 * x / t.frames.max(1) as f64;
-    eprintln!(
-        "[{}] one replay of {:.1} s ({} frames): wall {:.3} s = {:.1}x real time; per frame: front-end {:.3} ms, \
-         triangulation {:.4} ms, back-end {:.4} ms; CF+KF total {:.2} ms ({:.2} us per IMU sample); ATE {:.3} m",
-        if paper {
-            "paper front-end"
-        } else {
-            "configs/fast.toml"
-        },
-        rep.duration_s,
-        t.frames,
-        rep.wall_s,
-        rep.duration_s / rep.wall_s,
-        per_frame(t.frontend_s),
-        per_frame(t.triangulation_s),
-        per_frame(t.smoother_s),
-        1e3 * rep.stats.filters_s,
-        1e6 * rep.stats.filters_s / rep.stats.imu_samples.max(1) as f64,
-        rep.score.map_or(f64::NAN, |s| s.ate_m)
-    );
-}
+mod replay {
+    use super::*;
 
-#[divan::bench(sample_count = 5, sample_size = 1)]
-fn replay_frames() -> f64 {
-    let s = log();
-    let rep = replay(
-        s,
-        build_estimator(&config(true), s).unwrap(),
-        &ReplayOptions::default(),
-    )
-    .unwrap();
-    rep.wall_s
-}
+    fn wall(frontend: FrontendKind, backend: BackendKind, fast: bool, vio: bool) -> f64 {
+        run(&config(frontend, backend, fast, vio)).0.wall_s
+    }
 
-#[divan::bench(sample_count = 3, sample_size = 1)]
-fn replay_frames_paper_frontend() -> f64 {
-    let s = log();
-    let rep = replay(
-        s,
-        build_estimator(&config_profile(true, true), s).unwrap(),
-        &ReplayOptions::default(),
-    )
-    .unwrap();
-    rep.wall_s
-}
+    #[divan::bench(sample_count = 3, sample_size = 1)]
+    fn frames_ground_pose() -> f64 {
+        wall(FrontendKind::Frames, BackendKind::GroundPose, false, true)
+    }
 
-#[divan::bench(sample_count = 10, sample_size = 1)]
-fn replay_filters_only() -> f64 {
-    let s = log();
-    let rep = replay(
-        s,
-        build_estimator(&config(false), s).unwrap(),
-        &ReplayOptions::default(),
-    )
-    .unwrap();
-    rep.wall_s
+    #[divan::bench(sample_count = 3, sample_size = 1)]
+    fn frames_smoother() -> f64 {
+        wall(FrontendKind::Frames, BackendKind::Smoother, false, true)
+    }
+
+    #[divan::bench(sample_count = 3, sample_size = 1)]
+    fn frames_fast_profile() -> f64 {
+        wall(FrontendKind::Frames, BackendKind::GroundPose, true, true)
+    }
+
+    #[divan::bench(sample_count = 3, sample_size = 1)]
+    fn events_ground_pose() -> f64 {
+        wall(FrontendKind::Events, BackendKind::GroundPose, false, true)
+    }
+
+    #[divan::bench(sample_count = 3, sample_size = 1)]
+    fn events_smoother() -> f64 {
+        wall(FrontendKind::Events, BackendKind::Smoother, false, true)
+    }
+
+    #[divan::bench(sample_count = 10, sample_size = 1)]
+    fn filters_only() -> f64 {
+        wall(FrontendKind::Frames, BackendKind::GroundPose, false, false)
+    }
 }
 
 #[divan::bench]
 fn cf_step(b: divan::Bencher) {
-    let s = log();
+    let s = frames_log();
     let mut cf = ComplementaryFilter::new(
         CfConfig::default(),
         nalgebra::Vector3::from([0.0102, -0.0053, -0.0021]),
@@ -139,8 +216,12 @@ fn cf_step(b: divan::Bencher) {
 
 #[divan::bench]
 fn estimate_at(b: divan::Bencher) {
-    let s = log();
-    let mut est = build_estimator(&config(false), s).unwrap();
+    let s = frames_log();
+    let mut est = build_estimator(
+        &config(FrontendKind::Frames, BackendKind::GroundPose, false, false),
+        s,
+    )
+    .unwrap();
     for m in &s.imu[..100] {
         est.push_imu(m).unwrap();
     }

@@ -17,6 +17,7 @@ use crate::cf::{ComplementaryFilter, yaw_of};
 use crate::config::EstimatorConfig;
 use crate::error::EstimatorError;
 use crate::kf::{HeightKf, HorizontalKf, MeasOutcome};
+use crate::timing::StageTimes;
 use crate::vio::{VioOutput, VioPose, VioTimings, VisualOdometry};
 use ftq_core::msg::{EventPacket, Image, ImuSample, RangeSample, SensorMsg, StateEstimate};
 use ftq_core::time::{Nanos, ns_to_s};
@@ -53,6 +54,7 @@ pub struct Estimator {
     height: HeightKf,
     horizontal: HorizontalKf,
     vio: Option<Box<dyn VisualOdometry>>,
+    first_imu_ns: Option<Nanos>,
     last_imu_ns: Option<Nanos>,
     last_range_ns: Option<Nanos>,
     last_valid_range_ns: Option<Nanos>,
@@ -93,6 +95,7 @@ impl Estimator {
             horizontal: HorizontalKf::new(cfg.horizontal.clone()),
             cfg,
             vio: None,
+            first_imu_ns: None,
             last_imu_ns: None,
             last_range_ns: None,
             last_valid_range_ns: None,
@@ -139,6 +142,26 @@ impl Estimator {
     /// VIO stage timings, when a VIO is attached.
     pub fn vio_timings(&self) -> Option<VioTimings> {
         self.vio.as_ref().map(|v| v.timings())
+    }
+
+    /// Per-stage wall-clock times inside the estimator ([`crate::timing`]): the VIO's stages,
+    /// the filters, and the sensor time processed. `wall_s` is the time spent inside the
+    /// estimator (`other_s = 0`); [`crate::replay::replay`] adds the time outside it.
+    pub fn timing(&self) -> StageTimes {
+        let vio = self.vio_timings().unwrap_or_default();
+        let sim_s = match (self.first_imu_ns, self.last_imu_ns) {
+            (Some(a), Some(b)) => ns_to_s(b - a),
+            _ => 0.0,
+        };
+        StageTimes {
+            vio,
+            filters_s: self.stats.filters_s,
+            vio_other_s: (self.stats.vio_s - vio.total_s()).max(0.0),
+            other_s: 0.0,
+            wall_s: self.stats.filters_s + self.stats.vio_s.max(vio.total_s()),
+            sim_s,
+            imu_samples: self.stats.imu_samples,
+        }
     }
 
     /// Whether the VIO is currently tracking.
@@ -304,9 +327,10 @@ impl Estimator {
                 t_ns: s.t_ns,
             });
         }
-        let t0 = Instant::now();
+        let mut lap = crate::timing::Lap::start();
         let dt = self.last_imu_ns.map(|l| ns_to_s(s.t_ns - l));
         self.last_imu_ns = Some(s.t_ns);
+        self.first_imu_ns.get_or_insert(s.t_ns);
         self.stats.imu_samples += 1;
         let out = self.cf.update(ns_to_s(s.t_ns), &s.acc, &s.gyro);
         if let Some(dt) = dt {
@@ -317,11 +341,10 @@ impl Estimator {
         }
         self.refresh_latest(s.t_ns, out.omega_b);
         self.have_estimate = true;
-        self.stats.filters_s += t0.elapsed().as_secs_f64();
+        self.stats.filters_s += lap.split();
         if let Some(vio) = self.vio.as_mut() {
-            let t1 = Instant::now();
             vio.push_imu(s);
-            self.stats.vio_s += t1.elapsed().as_secs_f64();
+            self.stats.vio_s += lap.split();
         }
         Ok(())
     }

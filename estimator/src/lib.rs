@@ -14,6 +14,7 @@
 //! - [`estimator`]: [`Estimator`], the fusion with `push(&SensorMsg)` / `estimate_at(t)`;
 //! - [`replay`]: run the estimator open loop over a recorded [`ftq_core::msg::Streams`] and
 //!   score it against ground truth;
+//! - [`timing`]: per-stage wall-clock times ([`StageTimes`]) and the real-time factor;
 //! - [`config`]: [`EstimatorConfig`], the one serde configuration (unknown keys rejected).
 
 pub mod cf;
@@ -21,10 +22,12 @@ pub mod config;
 pub mod dba;
 pub mod error;
 pub mod estimator;
+mod event_window;
 pub mod kf;
 pub mod lever_arm;
 pub mod pipeline;
 pub mod replay;
+pub mod timing;
 pub mod vio;
 
 pub use cf::{CfConfig, CfMode, ComplementaryFilter};
@@ -32,6 +35,7 @@ pub use config::{EstimatorConfig, FrontendKind};
 pub use dba::{DbaConfig, DbaEstimate, calibrate_dba};
 pub use error::EstimatorError;
 pub use estimator::{Estimator, EstimatorStats};
+pub use timing::StageTimes;
 pub use vio::{VioOutput, VioPose, VisualOdometry};
 
 /// Build the estimator a configuration asks for, for the sensors of `streams`: with the VIO

@@ -4,8 +4,10 @@
 //! # Data flow per frame time
 //!
 //! 1. The front-end ([`ftq_frontends::frontend::Frontend`]; frames: every image; events: an
-//!    event frame every `1 / event_frame_rate_hz` of event time) gets the IMU samples since the
-//!    previous call and the latest range, and returns tracked features with stable ids.
+//!    event frame every `1 / event_frame_rate_hz` of event time from the newest
+//!    `events_per_frame` events, found by bisection in the packet and read in place) gets the
+//!    IMU samples since the previous call and the latest range, and returns tracked features
+//!    with stable ids.
 //! 2. The back-end estimates the body pose from the observations of tracks that already have a
 //!    landmark ([`ground_pose_gn`]): the unknowns are the position and a yaw increment
 //!    `x = (p_BinW, d_psi)`, roll and pitch are those of the fused prior (the complementary
@@ -31,11 +33,16 @@
 //! and front-end tracks, and re-initializes from the fused prior (so the world frame continues).
 //! Nothing here panics on bad input: a front-end error is a failed frame.
 //!
+//! Every stage is timed ([`VioPipeline::timing`], [`crate::timing`]); per-frame buffers are
+//! reused, so a warm pipeline allocates only what the front-end and the smoother allocate.
+//!
 //! The sliding-window factor-graph smoother of ftq-factors replaces step 2 when it is available;
 //! this per-frame back-end is its fast, always-available counterpart (no IMU factors: the IMU
 //! enters through the fused prior).
 
 use crate::config::FrontendKind;
+use crate::event_window::EventWindow;
+use crate::timing::Lap;
 use crate::vio::{VioOutput, VioPose, VioTimings, VisualOdometry};
 use ftq_core::camera::Extrinsic;
 use ftq_core::msg::{CameraInfo, Event, EventPacket, Image, ImuSample, RangeSample, StateEstimate};
@@ -48,7 +55,6 @@ use ftq_frontends::triangulation::triangulate_ground;
 use nalgebra::{Matrix2x4, Matrix3, Matrix4, UnitQuaternion, Vector2, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
-use std::time::Instant;
 
 /// Which pose back-end the pipeline runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -324,9 +330,10 @@ pub struct VioPipeline {
     ext: Extrinsic,
     /// Focal length (px) converting pixel thresholds to the normalized plane.
     focal_px: f64,
+    /// IMU samples since the last frame (for the front-end's gyro prediction).
     imu: Vec<ImuSample>,
-    events: Vec<Event>,
-    next_event_frame: Option<Nanos>,
+    /// Cuts event packets into event frames.
+    event_window: EventWindow,
     range: Option<(Nanos, f64)>,
     landmarks: HashMap<u64, Landmark>,
     frame_index: u64,
@@ -336,7 +343,21 @@ pub struct VioPipeline {
     camera: std::sync::Arc<ftq_core::camera::AnyCamera>,
     d_ba: Vector3<f64>,
     smoother: Option<ftq_factors::smoother::Smoother<ftq_core::camera::AnyCamera>>,
+    /// IMU samples not yet given to the smoother (`backend = "smoother"` only).
     smoother_imu: Vec<ImuSample>,
+    /// Reused per-frame buffers.
+    scratch: Scratch,
+}
+
+/// Buffers reused from frame to frame (no per-frame allocation once warm).
+#[derive(Default)]
+struct Scratch {
+    with_lm: Vec<(u64, PoseObs)>,
+    pose_obs: Vec<PoseObs>,
+    inliers: Vec<PoseObs>,
+    pixels: Vec<(u64, Vector2<f64>)>,
+    imu: Vec<ImuSample>,
+    prune: Vec<(u64, u64)>,
 }
 
 impl VioPipeline {
@@ -389,6 +410,8 @@ impl VioPipeline {
         let camera = std::sync::Arc::new(
             ftq_core::camera::AnyCamera::from_info(info).map_err(|e| e.to_string())?,
         );
+        let event_window =
+            EventWindow::new(cfg.events_per_frame, s_to_ns(1.0 / cfg.event_frame_rate_hz));
         Ok(VioPipeline {
             cfg,
             frontend,
@@ -399,15 +422,20 @@ impl VioPipeline {
             smoother: None,
             smoother_imu: Vec::new(),
             imu: Vec::new(),
-            events: Vec::new(),
-            next_event_frame: None,
+            event_window,
             range: None,
             landmarks: HashMap::new(),
             frame_index: 0,
             failed: 0,
             initialized: false,
             timings: VioTimings::default(),
+            scratch: Scratch::default(),
         })
+    }
+
+    /// Per-stage wall-clock times so far (see [`crate::timing`]).
+    pub fn timing(&self) -> VioTimings {
+        self.timings
     }
 
     /// Number of landmarks in the map.
@@ -432,33 +460,42 @@ impl VioPipeline {
         (age <= self.cfg.max_range_age_s).then_some(r)
     }
 
-    /// Run the front-end and the back-end for one frame time.
-    fn frame(&mut self, t_ns: Nanos, image: Option<&Image>, prior: &StateEstimate) -> VioOutput {
+    /// Run the front-end and the back-end for one frame time. `events` are the newest events
+    /// before the frame time (event front-end); `lap` runs since the caller's stage ended.
+    fn frame(
+        &mut self,
+        t_ns: Nanos,
+        image: Option<&Image>,
+        events: &[Event],
+        prior: &StateEstimate,
+        mut lap: Lap,
+    ) -> VioOutput {
         let range = self.range_at(t_ns);
         let v_b = prior.q_WB.inverse_transform_vector(&prior.v_BinW);
-        let t0 = Instant::now();
         let input = FrontendInput {
             t_ns,
             image,
-            events: &self.events,
+            events,
             imu: &self.imu,
             range_m: range,
             velocity_B: Some(v_b),
         };
         let res = self.frontend.get().process(input);
         self.imu.clear();
-        self.events.clear();
-        self.timings.frontend_s += t0.elapsed().as_secs_f64();
+        self.timings.frontend_s += lap.split();
         self.timings.frames += 1;
         self.frame_index += 1;
         let obs = match res {
             Ok(o) => o,
             Err(_) => return self.fail(),
         };
-        match self.cfg.backend {
-            BackendKind::GroundPose => self.backend(&obs, range, prior),
-            BackendKind::Smoother => self.smoother_backend(&obs, range, prior),
-        }
+        let mut sc = std::mem::take(&mut self.scratch);
+        let out = match self.cfg.backend {
+            BackendKind::GroundPose => self.backend(&obs, range, prior, &mut lap, &mut sc),
+            BackendKind::Smoother => self.smoother_backend(&obs, range, prior, &mut lap, &mut sc),
+        };
+        self.scratch = sc;
+        out
     }
 
     fn fail(&mut self) -> VioOutput {
@@ -477,34 +514,36 @@ impl VioPipeline {
         }
     }
 
+    /// The `ground_pose` back-end (module docs, steps 2 and 3).
     fn backend(
         &mut self,
         obs: &FrameObservations,
         range: Option<f64>,
         prior: &StateEstimate,
+        lap: &mut Lap,
+        sc: &mut Scratch,
     ) -> VioOutput {
-        let t0 = Instant::now();
-        let with_lm: Vec<(u64, PoseObs)> = obs
-            .observations
-            .iter()
-            .filter_map(|o| {
-                self.landmarks.get(&o.track_id).map(|l| {
-                    (
-                        o.track_id,
-                        PoseObs {
-                            p_l: l.p,
-                            bearing: o.bearing,
-                        },
-                    )
-                })
+        sc.with_lm.clear();
+        sc.with_lm.extend(obs.observations.iter().filter_map(|o| {
+            self.landmarks.get(&o.track_id).map(|l| {
+                (
+                    o.track_id,
+                    PoseObs {
+                        p_l: l.p,
+                        bearing: o.bearing,
+                    },
+                )
             })
-            .collect();
+        }));
         let f = self.focal_px;
         let mut pose = None;
-        if with_lm.len() >= self.cfg.min_inliers {
-            let po: Vec<PoseObs> = with_lm.iter().map(|(_, o)| *o).collect();
+        if sc.with_lm.len() >= self.cfg.min_inliers {
+            sc.pose_obs.clear();
+            sc.pose_obs.extend(sc.with_lm.iter().map(|(_, o)| *o));
+            self.timings.bookkeeping_s += lap.split();
+            let po = &sc.pose_obs;
             let mut sol = ground_pose_gn(
-                &po,
+                po,
                 &prior.p_BinW,
                 &prior.q_WB,
                 &self.ext,
@@ -514,11 +553,17 @@ impl VioPipeline {
                 self.cfg.iterations,
             );
             let thr = self.cfg.outlier_px / f;
-            let inl: Vec<usize> = (0..po.len()).filter(|&i| sol.errors[i] <= thr).collect();
-            if inl.len() < po.len() && inl.len() >= self.cfg.min_inliers {
-                let po2: Vec<PoseObs> = inl.iter().map(|&i| po[i]).collect();
-                sol = ground_pose_gn(
-                    &po2,
+            sc.inliers.clear();
+            sc.inliers.extend(
+                po.iter()
+                    .zip(&sol.errors)
+                    .filter(|(_, e)| **e <= thr)
+                    .map(|(o, _)| *o),
+            );
+            if sc.inliers.len() < po.len() && sc.inliers.len() >= self.cfg.min_inliers {
+                // Re-solve on the inliers; the outliers keep an infinite error.
+                let sol2 = ground_pose_gn(
+                    &sc.inliers,
                     &sol.p,
                     &sol.q,
                     &self.ext,
@@ -527,15 +572,22 @@ impl VioPipeline {
                     self.cfg.prior_sigma_yaw_rad,
                     self.cfg.iterations,
                 );
-                let mut e = vec![f64::INFINITY; po.len()];
-                for (k, &i) in inl.iter().enumerate() {
-                    e[i] = sol.errors[k];
+                let mut k = 0;
+                for e in sol.errors.iter_mut() {
+                    if *e <= thr {
+                        *e = sol2.errors[k];
+                        k += 1;
+                    } else {
+                        *e = f64::INFINITY;
+                    }
                 }
-                sol.errors = e;
+                sol.p = sol2.p;
+                sol.q = sol2.q;
             }
+            self.timings.smoother_s += lap.split();
             let mut support = 0;
-            for (k, (id, _)) in with_lm.iter().enumerate() {
-                if sol.errors[k] > thr {
+            for ((id, _), e) in sc.with_lm.iter().zip(&sol.errors) {
+                if *e > thr {
                     self.landmarks.remove(id);
                 } else {
                     support += 1;
@@ -548,19 +600,15 @@ impl VioPipeline {
                 pose = Some((sol.p, sol.q, support));
             }
         }
-        self.timings.smoother_s += t0.elapsed().as_secs_f64();
+        self.timings.bookkeeping_s += lap.split();
 
         // Triangulate new persistent tracks from this frame's pose (or the prior when the map is
         // being (re-)initialized).
-        let t1 = Instant::now();
         let init = !self.initialized;
         let (p_tri, q_tri) = match (&pose, init) {
             (Some((p, q, _)), _) => (*p, *q),
             (None, true) => (prior.p_BinW, prior.q_WB),
-            (None, false) => {
-                self.timings.triangulation_s += t1.elapsed().as_secs_f64();
-                return self.fail();
-            }
+            (None, false) => return self.fail(),
         };
         let r_wb = q_tri.to_rotation_matrix().into_inner();
         let mut added = 0;
@@ -591,19 +639,19 @@ impl VioPipeline {
                 added += 1;
             }
         }
+        self.timings.triangulation_s += lap.split();
         if self.landmarks.len() > self.cfg.max_landmarks {
-            let mut v: Vec<(u64, u64)> = self
-                .landmarks
-                .iter()
-                .map(|(k, l)| (l.last_seen, *k))
-                .collect();
-            v.sort_unstable();
+            // Drop the `excess` least recently seen (ties by id): a selection, not a sort.
             let excess = self.landmarks.len() - self.cfg.max_landmarks;
-            for (_, k) in v.into_iter().take(excess) {
-                self.landmarks.remove(&k);
+            sc.prune.clear();
+            sc.prune
+                .extend(self.landmarks.iter().map(|(k, l)| (l.last_seen, *k)));
+            sc.prune.select_nth_unstable(excess - 1);
+            for (_, k) in &sc.prune[..excess] {
+                self.landmarks.remove(k);
             }
         }
-        self.timings.triangulation_s += t1.elapsed().as_secs_f64();
+        self.timings.bookkeeping_s += lap.split();
 
         match pose {
             Some((p, q, support)) => {
@@ -633,25 +681,31 @@ impl VioPipeline {
 impl VioPipeline {
     /// The sliding-window smoother back-end. Its body frame is the IMU: states are converted
     /// with the lever arm, `p_IMU = p_cg + R d_ba`, `v_IMU = v_cg + R (w x d_ba)`, and the camera
-    /// extrinsic becomes `p_CinIMU = p_CinB - d_ba`.
+    /// extrinsic becomes `p_CinIMU = p_CinB - d_ba`. It gets the IMU samples up to the frame
+    /// time; later ones (an event frame inside a packet) wait for the next frame.
     fn smoother_backend(
         &mut self,
         obs: &FrameObservations,
         range: Option<f64>,
         prior: &StateEstimate,
+        lap: &mut Lap,
+        sc: &mut Scratch,
     ) -> VioOutput {
         use ftq_factors::imu::{ImuBias, NavState};
         use ftq_factors::smoother::{FrameInput, Smoother, ground_plane_initializer};
-        let t0 = Instant::now();
         let r = prior.q_WB.to_rotation_matrix().into_inner();
         let ext_imu = Extrinsic {
             R_BC: self.ext.R_BC,
             p_CinB: self.ext.p_CinB - self.d_ba,
         };
-        let imu: Vec<ImuSample> = std::mem::take(&mut self.smoother_imu)
-            .into_iter()
-            .filter(|s| s.t_ns <= obs.t_ns)
-            .collect();
+        let cut = self.smoother_imu.partition_point(|s| s.t_ns <= obs.t_ns);
+        sc.imu.clear();
+        sc.imu.extend(self.smoother_imu.drain(..cut));
+        sc.pixels.clear();
+        sc.pixels
+            .extend(obs.observations.iter().map(|o| (o.track_id, o.px)));
+        let (roll, pitch, _) = prior.q_WB.euler_angles();
+        self.timings.bookkeeping_s += lap.split();
         if self.smoother.is_none() {
             let init = NavState {
                 R_WB: r,
@@ -666,19 +720,16 @@ impl VioPipeline {
                 ImuBias::default(),
             ) {
                 Ok(sm) => self.smoother = Some(sm),
-                Err(_) => return self.fail(),
+                Err(_) => {
+                    self.timings.smoother_s += lap.split();
+                    return self.fail();
+                }
             }
         }
-        let pixels: Vec<(u64, Vector2<f64>)> = obs
-            .observations
-            .iter()
-            .map(|o| (o.track_id, o.px))
-            .collect();
-        let (roll, pitch, _) = prior.q_WB.euler_angles();
         let input = FrameInput {
             t_ns: obs.t_ns,
-            imu: &imu,
-            observations: &pixels,
+            imu: &sc.imu,
+            observations: &sc.pixels,
             range_m: if self.cfg.use_range { range } else { None },
             roll_pitch: Some((roll, pitch)),
         };
@@ -687,7 +738,12 @@ impl VioPipeline {
             .smoother
             .as_mut()
             .map(|sm| sm.add_frame(&input, &mut initializer));
-        self.timings.smoother_s += t0.elapsed().as_secs_f64();
+        self.timings.smoother_s += lap.split();
+        if let Some(Ok(est)) = &res {
+            self.timings.smoother_prepare_s += est.time_prepare.as_secs_f64();
+            self.timings.smoother_solve_s += est.time_solve.as_secs_f64();
+            self.timings.smoother_post_s += est.time_post.as_secs_f64();
+        }
         match res {
             Some(Ok(est)) if est.reprojection_factors >= self.cfg.min_inliers => {
                 let st = est.state;
@@ -725,9 +781,12 @@ impl VisualOdometry for VioPipeline {
     }
 
     fn push_imu(&mut self, imu: &ImuSample) {
+        let mut lap = Lap::start();
         if self.imu.last().is_none_or(|l| imu.t_ns > l.t_ns) {
             self.imu.push(*imu);
-            self.smoother_imu.push(*imu);
+            if self.cfg.backend == BackendKind::Smoother {
+                self.smoother_imu.push(*imu);
+            }
         }
         if self.smoother_imu.len() > 4000 {
             self.smoother_imu.drain(..2000);
@@ -735,6 +794,7 @@ impl VisualOdometry for VioPipeline {
         if self.imu.len() > 4000 {
             self.imu.drain(..2000);
         }
+        self.timings.input_s += lap.split();
     }
 
     fn push_range(&mut self, range: &RangeSample) {
@@ -747,31 +807,26 @@ impl VisualOdometry for VioPipeline {
         if self.cfg.frontend != FrontendKind::Frames {
             return VioOutput::Pending;
         }
-        self.frame(image.t_ns, Some(image), prior)
+        self.frame(image.t_ns, Some(image), &[], prior, Lap::start())
     }
 
+    /// An event frame is due every `1 / event_frame_rate_hz` of event time, built from the
+    /// newest `events_per_frame` events before that time; only those are looked at and
+    /// copied (bisection for the frame boundaries, the newest events read in place).
     fn push_events(&mut self, events: &EventPacket, prior: &StateEstimate) -> VioOutput {
         if self.cfg.frontend != FrontendKind::Events {
             return VioOutput::Pending;
         }
-        let period = s_to_ns(1.0 / self.cfg.event_frame_rate_hz);
+        let mut lap = Lap::start();
+        let mut window = std::mem::take(&mut self.event_window);
         let mut out = VioOutput::Pending;
-        for e in &events.events {
-            let next = *self.next_event_frame.get_or_insert(e.t_ns + period);
-            if e.t_ns >= next {
-                out = self.frame(next, None, prior);
-                self.next_event_frame = Some(next + period);
-            }
-            if self.events.last().is_none_or(|l| e.t_ns >= l.t_ns) {
-                self.events.push(*e);
-            }
-        }
-        // Keep only what an event frame can use.
-        let keep = 4 * self.cfg.events_per_frame;
-        if self.events.len() > keep {
-            let cut = self.events.len() - keep;
-            self.events.drain(..cut);
-        }
+        window.feed(&events.events, |t_ns, evs| {
+            self.timings.input_s += lap.split();
+            out = self.frame(t_ns, None, evs, prior, lap);
+            lap = Lap::start();
+        });
+        self.event_window = window;
+        self.timings.input_s += lap.split();
         out
     }
 

@@ -11,6 +11,7 @@
 use crate::cf::{wrap_pi, yaw_of};
 use crate::error::EstimatorError;
 use crate::estimator::{Estimator, EstimatorStats};
+use crate::timing::StageTimes;
 use crate::vio::VioTimings;
 use ftq_core::msg::{GroundTruth, StateEstimate, Streams};
 use ftq_core::time::{Nanos, ns_to_s};
@@ -68,6 +69,10 @@ pub struct ReplayReport {
     pub score: Option<TrajectoryScore>,
     pub stats: EstimatorStats,
     pub vio_timings: Option<VioTimings>,
+    /// Per-stage times of the whole replay (`wall_s` is the replay's wall clock, `other_s` the
+    /// time outside the estimator, `sim_s` the replayed sensor time).
+    #[serde(default)]
+    pub timing: StageTimes,
     /// Wall-clock time of the replay (s).
     pub wall_s: f64,
     /// Duration of the log's IMU stream (s).
@@ -139,11 +144,16 @@ pub fn replay(
     let duration_s =
         ns_to_s(traj.last().map_or(streams.imu[0].t_ns, |s| s.t_ns) - streams.imu[0].t_ns);
     let score = score_trajectory(&traj, &streams.ground_truth, opts.skip_s);
+    let mut timing = est.timing();
+    timing.other_s = (wall_s - timing.wall_s).max(0.0);
+    timing.wall_s = wall_s;
+    timing.sim_s = duration_s;
     Ok(ReplayReport {
         trajectory: traj,
         score,
         stats: est.stats(),
         vio_timings: est.vio_timings(),
+        timing,
         wall_s,
         duration_s,
     })

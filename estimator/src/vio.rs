@@ -41,13 +41,42 @@ pub enum VioOutput {
     Pending,
 }
 
-/// Per-stage wall-clock times of a VIO (s, cumulative).
+/// Per-stage wall-clock times of a VIO (s, cumulative since construction; see
+/// [`crate::timing`]). Every stage is timed by one monotonic clock read at its boundaries, so
+/// the stages add up to the VIO's share of the wall time.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct VioTimings {
+    /// The front-end (ftq-frontends): undistortion, event-frame construction, pyramid, FAST,
+    /// KLT, RANSAC.
     pub frontend_s: f64,
+    /// Input buffering on the VIO side: IMU samples and event packets kept for the next frame
+    /// (for events: locating the frame boundaries and keeping the newest events).
+    pub input_s: f64,
+    /// Track bookkeeping: observation -> landmark association, outlier and map pruning,
+    /// conversion of observations for the back-end.
+    pub bookkeeping_s: f64,
+    /// Range triangulation of new persistent tracks.
     pub triangulation_s: f64,
+    /// The pose back-end: the per-frame Gauss-Newton (`ground_pose`) or the sliding-window
+    /// smoother's whole update (`smoother`; split below).
     pub smoother_s: f64,
+    /// Of `smoother_s` (`smoother` back-end): IMU preintegration, keyframe decision, landmark
+    /// initialization and window maintenance.
+    pub smoother_prepare_s: f64,
+    /// Of `smoother_s`: problem construction and the dogleg iterations.
+    pub smoother_solve_s: f64,
+    /// Of `smoother_s`: culling of bad observations after the solve.
+    pub smoother_post_s: f64,
+    /// Frame times processed (frames, or event frames).
     pub frames: u64,
+}
+
+impl VioTimings {
+    /// Sum of the top-level stages (front-end, input, bookkeeping, triangulation, back-end).
+    pub fn total_s(&self) -> f64 {
+        self.frontend_s + self.input_s + self.bookkeeping_s + self.triangulation_s + self.smoother_s
+    }
 }
 
 /// A source of camera-rate poses fed by the sensor streams.
