@@ -4,9 +4,16 @@
 //!
 //! Run: `cargo bench -p ftq-data --bench mcap_log`. The byte counter is the raw payload
 //! (image and event bytes as ROS messages), so divan's throughput is payload MB/s.
+//!
+//! Baseline, measured in the same run: `*_mcap_crate` writes the same messages with the `mcap`
+//! crate's `Writer` (same compression, level and chunk size; ftq's CDR encoders into a message
+//! buffer, then `write_to_known_channel`), and reads with the `mcap` crate's `MessageStream` and
+//! ftq's decoders.
 
-use ftq_core::msg::{EventPacket, SensorMsg};
+use ftq_core::msg::{EventPacket, Image, SensorMsg};
 use ftq_core::rng::Rng;
+use ftq_data::cdr::CdrWriter;
+use ftq_data::event_codec::EventDecoder;
 use ftq_data::synth;
 use ftq_data::*;
 use std::io::Cursor;
@@ -47,7 +54,192 @@ fn payload_bytes() -> u64 {
     (SECONDS as u64) * (EVENTS_PER_S as u64 * 8 + 50 * 376 * 240)
 }
 
-fn write_log(compression: LogCompression) -> Vec<u8> {
+/// What the benchmark writes into.
+trait Log {
+    fn msg(&mut self, m: &SensorMsg);
+    fn image(&mut self, m: &Image);
+    fn events(&mut self, p: &EventPacket);
+    fn done(self) -> Vec<u8>;
+}
+
+/// Output buffers, re-used across iterations and pre-faulted, so that the timings measure the
+/// writer and not the kernel handing out 1.2 GB of fresh zeroed pages.
+static BUFFERS: std::sync::Mutex<Vec<Vec<u8>>> = std::sync::Mutex::new(Vec::new());
+
+fn sink() -> Cursor<Vec<u8>> {
+    let mut v = BUFFERS.lock().unwrap().pop().unwrap_or_else(|| {
+        let mut v = Vec::with_capacity(1_400_000_000);
+        v.resize(v.capacity(), 1);
+        v
+    });
+    v.clear();
+    Cursor::new(v)
+}
+
+fn recycle(v: Vec<u8>) -> usize {
+    let n = v.len();
+    BUFFERS.lock().unwrap().push(v);
+    n
+}
+
+fn ftq_writer(compression: LogCompression) -> LogWriter<Cursor<Vec<u8>>> {
+    let opts = LogOptions {
+        compression,
+        ..Default::default()
+    };
+    LogWriter::new(sink(), opts).unwrap()
+}
+
+impl Log for LogWriter<Cursor<Vec<u8>>> {
+    fn msg(&mut self, m: &SensorMsg) {
+        self.write(m).unwrap()
+    }
+    fn image(&mut self, m: &Image) {
+        self.write_image(m).unwrap()
+    }
+    fn events(&mut self, p: &EventPacket) {
+        self.write_events(p).unwrap()
+    }
+    fn done(self) -> Vec<u8> {
+        self.finish().unwrap().into_inner()
+    }
+}
+
+/// Baseline: the `mcap` crate's writer, messages serialized into a buffer first.
+struct McapCrate {
+    w: mcap::Writer<Cursor<Vec<u8>>>,
+    ids: std::collections::BTreeMap<&'static str, u16>,
+    cdr: CdrWriter,
+    seq: u64,
+}
+
+impl McapCrate {
+    fn new(compression: LogCompression) -> Self {
+        let w = mcap::WriteOptions::new()
+            .profile("ros2")
+            .compression(match compression {
+                LogCompression::Zstd => Some(mcap::Compression::Zstd),
+                LogCompression::Lz4 => Some(mcap::Compression::Lz4),
+                LogCompression::None => None,
+            })
+            .compression_threads(0)
+            .calculate_data_section_crc(false)
+            .compression_level(LogOptions::default().compression_level)
+            .chunk_size(Some(LogOptions::default().chunk_size))
+            .create(sink())
+            .unwrap();
+        Self {
+            w,
+            ids: Default::default(),
+            cdr: CdrWriter::with_capacity(1 << 16),
+            seq: 0,
+        }
+    }
+    /// Write the CDR buffer on `topic`.
+    fn emit(&mut self, topic: &'static str, schema: &'static str, t: i64) {
+        let id = match self.ids.get(topic) {
+            Some(id) => *id,
+            None => {
+                let text = ros2::schemas::text(schema).unwrap();
+                let sid = self
+                    .w
+                    .add_schema(schema, "ros2msg", text.as_bytes())
+                    .unwrap();
+                let id = self
+                    .w
+                    .add_channel(sid, topic, "cdr", &Default::default())
+                    .unwrap();
+                self.ids.insert(topic, id);
+                id
+            }
+        };
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: 0,
+            log_time: t as u64,
+            publish_time: t as u64,
+        };
+        self.w
+            .write_to_known_channel(&header, self.cdr.as_bytes())
+            .unwrap();
+    }
+}
+
+impl Log for McapCrate {
+    fn msg(&mut self, m: &SensorMsg) {
+        use ros2::schemas as s;
+        let t = m.t_ns();
+        self.cdr.reset();
+        match m {
+            SensorMsg::Imu(x) => {
+                ros2::write_imu(&mut self.cdr, x, topics::FRAME_IMU);
+                self.emit(topics::IMU, s::IMU, t);
+            }
+            SensorMsg::Range(x) => {
+                ros2::write_range(&mut self.cdr, x, topics::FRAME_RANGE);
+                self.emit(topics::RANGE, s::RANGE, t);
+            }
+            SensorMsg::GroundTruth(g) => {
+                ros2::write_thrust(&mut self.cdr, t, &g.thrust, topics::FRAME_BODY);
+                self.emit(topics::GROUND_TRUTH_THRUST, s::ROTOR_THRUST, t);
+                self.cdr.reset();
+                let o = ros2::Odom::from_truth(g);
+                ros2::write_odometry(&mut self.cdr, &o, topics::FRAME_WORLD, topics::FRAME_BODY);
+                self.emit(topics::GROUND_TRUTH, s::ODOMETRY, t);
+            }
+            SensorMsg::Estimate(e) => {
+                let o = ros2::Odom::from_estimate(e);
+                ros2::write_odometry(&mut self.cdr, &o, topics::FRAME_WORLD, topics::FRAME_BODY);
+                self.emit(topics::ESTIMATE, s::ODOMETRY, t);
+            }
+            SensorMsg::Command(c) => {
+                ros2::write_thrust(&mut self.cdr, t, &c.thrust, topics::FRAME_BODY);
+                self.emit(topics::COMMANDS, s::ROTOR_THRUST, t);
+            }
+            SensorMsg::Failure(f) => {
+                ros2::write_failure(&mut self.cdr, f, topics::FRAME_BODY);
+                self.emit(topics::FAILURES, s::ROTOR_FAILURE, t);
+            }
+            SensorMsg::Image(m) => self.image(m),
+            SensorMsg::Events(p) => self.events(p),
+        }
+    }
+    fn image(&mut self, m: &Image) {
+        self.cdr.reset();
+        ros2::write_exposure(
+            &mut self.cdr,
+            m.t_ns,
+            m.exposure_s,
+            m.gain_db,
+            topics::FRAME_CAM,
+        );
+        self.emit(topics::EXPOSURE, ros2::schemas::EXPOSURE, m.t_ns);
+        self.cdr.reset();
+        ros2::write_image(&mut self.cdr, m, topics::FRAME_CAM);
+        self.emit(topics::IMAGE, ros2::schemas::IMAGE, m.t_ns);
+    }
+    fn events(&mut self, p: &EventPacket) {
+        self.cdr.reset();
+        let n = p.events.len();
+        event_codec::write_mono(
+            &mut self.cdr,
+            p,
+            0..n,
+            p.t_ns,
+            self.seq,
+            topics::FRAME_EVENT_CAM,
+        )
+        .unwrap();
+        self.seq += 1;
+        self.emit(topics::EVENTS, ros2::schemas::EVENT_PACKET, p.t_ns);
+    }
+    fn done(mut self) -> Vec<u8> {
+        self.w.finish().unwrap();
+        self.w.into_inner().into_inner()
+    }
+}
+
+fn write_log<L: Log>(mut w: L) -> Vec<u8> {
     let p = pool();
     let all = synth::messages(&synth::SynthSpec {
         duration_s: 1.0,
@@ -61,14 +253,6 @@ fn write_log(compression: LogCompression) -> Vec<u8> {
         .into_iter()
         .filter(|m| !matches!(m, SensorMsg::Image(_) | SensorMsg::Events(_)))
         .collect();
-    let mut w = LogWriter::new(
-        Cursor::new(Vec::with_capacity(1_400_000_000)),
-        LogOptions {
-            compression,
-            ..Default::default()
-        },
-    )
-    .unwrap();
     let mut pk = p.packets.clone();
     let mut im = p.images.clone();
     for s in 0..SECONDS {
@@ -109,18 +293,18 @@ fn write_log(compression: LogCompression) -> Vec<u8> {
                 break;
             }
             if ti <= tj && ti <= tk {
-                w.write(&msgs[i]).unwrap();
+                w.msg(&msgs[i]);
                 i += 1;
             } else if tk <= tj {
-                w.write_image(&im[k]).unwrap();
+                w.image(&im[k]);
                 k += 1;
             } else {
-                w.write_events(&pk[j]).unwrap();
+                w.events(&pk[j]);
                 j += 1;
             }
         }
     }
-    w.finish().unwrap().into_inner()
+    w.done()
 }
 
 struct Count(u64);
@@ -142,7 +326,7 @@ fn log(compression: LogCompression) -> &'static [u8] {
         &L
     };
     cell.get_or_init(|| {
-        let b = write_log(compression);
+        let b = write_log(ftq_writer(compression));
         eprintln!(
             "{compression:?} log: {:.1} MB for {:.1} MB payload",
             b.len() as f64 / 1e6,
@@ -152,15 +336,25 @@ fn log(compression: LogCompression) -> &'static [u8] {
     })
 }
 
-#[divan::bench(args = [LogCompression::Zstd, LogCompression::Lz4], sample_count = 2, sample_size = 1)]
+const ARGS: [LogCompression; 2] = [LogCompression::Lz4, LogCompression::Zstd];
+
+#[divan::bench(args = ARGS, sample_count = 3, sample_size = 1)]
 fn write_60s(bencher: divan::Bencher, compression: LogCompression) {
     pool();
     bencher
         .counter(divan::counter::BytesCount::new(payload_bytes()))
-        .bench(|| write_log(compression).len());
+        .bench(|| recycle(write_log(ftq_writer(compression))));
 }
 
-#[divan::bench(args = [LogCompression::Zstd, LogCompression::Lz4], sample_count = 2, sample_size = 1)]
+#[divan::bench(args = ARGS, sample_count = 3, sample_size = 1)]
+fn write_60s_mcap_crate(bencher: divan::Bencher, compression: LogCompression) {
+    pool();
+    bencher
+        .counter(divan::counter::BytesCount::new(payload_bytes()))
+        .bench(|| recycle(write_log(McapCrate::new(compression))));
+}
+
+#[divan::bench(args = ARGS, sample_count = 3, sample_size = 1)]
 fn read_60s(bencher: divan::Bencher, compression: LogCompression) {
     let bytes = log(compression);
     bencher
@@ -168,6 +362,32 @@ fn read_60s(bencher: divan::Bencher, compression: LogCompression) {
         .bench(|| {
             let (c, report) = scan_mcap(bytes, &ReadOptions::default(), Count(0)).unwrap();
             assert!(report.issues.is_empty());
+            assert!(c.0 >= SECONDS as u64 * EVENTS_PER_S as u64);
+            c.0
+        });
+}
+
+/// Baseline reader: the `mcap` crate's `MessageStream`, then ftq's decoders by topic.
+#[divan::bench(args = ARGS, sample_count = 3, sample_size = 1)]
+fn read_60s_mcap_crate(bencher: divan::Bencher, compression: LogCompression) {
+    let bytes = log(compression);
+    bencher
+        .counter(divan::counter::BytesCount::new(payload_bytes()))
+        .bench(|| {
+            let mut c = Count(0);
+            let mut dec = EventDecoder::new();
+            for m in mcap::MessageStream::new(bytes).unwrap() {
+                let m = m.unwrap();
+                let msg = match m.channel.topic.as_str() {
+                    topics::EVENTS => SensorMsg::Events(dec.decode(&m.data).unwrap()),
+                    topics::IMAGE => SensorMsg::Image(ros2::read_image(&m.data).unwrap()),
+                    topics::IMU => SensorMsg::Imu(ros2::read_imu(&m.data).unwrap()),
+                    topics::RANGE => SensorMsg::Range(ros2::read_range(&m.data).unwrap()),
+                    topics::COMMANDS => SensorMsg::Command(ros2::read_thrust(&m.data).unwrap()),
+                    _ => continue,
+                };
+                c.message(msg);
+            }
             assert!(c.0 >= SECONDS as u64 * EVENTS_PER_S as u64);
             c.0
         });

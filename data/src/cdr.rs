@@ -30,9 +30,14 @@ pub enum CdrError {
 pub const CDR_LE_HEADER: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
 /// Serializer into a growing byte buffer (little endian).
+///
+/// The message may start anywhere in the buffer ([`CdrWriter::append_to`]), so a log writer can
+/// serialize straight into the record it is building: alignment counts from the message start.
 #[derive(Debug, Clone)]
 pub struct CdrWriter {
     buf: Vec<u8>,
+    /// Index of the encapsulation header in `buf`.
+    start: usize,
 }
 
 impl Default for CdrWriter {
@@ -49,21 +54,32 @@ impl CdrWriter {
 
     /// Like [`CdrWriter::new`] with room for `cap` bytes.
     pub fn with_capacity(cap: usize) -> Self {
-        let mut buf = Vec::with_capacity(cap.max(4));
-        buf.extend_from_slice(&CDR_LE_HEADER);
-        Self { buf }
+        Self::append_to(Vec::with_capacity(cap.max(4)))
     }
 
-    /// Re-use the buffer: clear it back to just the header.
+    /// Start a message at the end of `buf` (its bytes so far are kept and not part of the
+    /// message); [`CdrWriter::into_bytes`] gives the buffer back.
+    pub fn append_to(mut buf: Vec<u8>) -> Self {
+        let start = buf.len();
+        buf.extend_from_slice(&CDR_LE_HEADER);
+        Self { buf, start }
+    }
+
+    /// Re-use the buffer: clear the message back to just the header.
     pub fn reset(&mut self) {
-        self.buf.truncate(4);
+        self.buf.truncate(self.start + 4);
+    }
+
+    /// Reserve room for `n` more bytes (one allocation for a message of known size).
+    pub fn reserve(&mut self, n: usize) {
+        self.buf.reserve(n);
     }
 
     #[inline]
     fn align(&mut self, n: usize) {
-        let pos = self.buf.len() - 4;
+        let pos = self.buf.len() - self.start - 4;
         let pad = (n - pos % n) % n;
-        self.buf.extend(std::iter::repeat_n(0u8, pad));
+        self.buf.resize(self.buf.len() + pad, 0);
     }
     #[inline]
     pub fn u8(&mut self, v: u8) {
@@ -127,11 +143,16 @@ impl CdrWriter {
         self.buf.resize(start + n, 0);
         &mut self.buf[start..]
     }
+    /// Length of the message so far (header included).
+    pub fn message_len(&self) -> usize {
+        self.buf.len() - self.start
+    }
     /// The serialized message (header included).
     pub fn as_bytes(&self) -> &[u8] {
-        &self.buf
+        &self.buf[self.start..]
     }
-    /// Take the serialized message.
+    /// The whole buffer: whatever preceded the message ([`CdrWriter::append_to`]), then the
+    /// message.
     pub fn into_bytes(self) -> Vec<u8> {
         self.buf
     }

@@ -130,20 +130,35 @@ pub fn write_mono(
     w.u64(time_base as u64);
     w.string("mono");
     w.bool(false);
+    w.reserve(ev.len() * 8 + 8);
     let slot = w.bytes_slot(ev.len() * 8);
+    // One pass, no early exit: out-of-range events only set a flag (a negative `dt` wraps to a
+    // value above `u32::MAX`).
+    let mut bad = false;
     for (e, out) in ev.iter().zip(slot.chunks_exact_mut(8)) {
-        let dt = e.t_ns - time_base;
-        if !(0..=u32::MAX as i64).contains(&dt) || e.y >= 0x8000 {
-            return Err(CdrError::Invalid {
-                field: "events",
-                msg: format!(
-                    "event (t {} ns, y {}) not representable in `mono`",
-                    e.t_ns, e.y
-                ),
-            });
-        }
-        let word = dt as u64 | (e.x as u64) << 32 | (e.y as u64) << 48 | (e.polarity as u64) << 63;
+        let dt = e.t_ns.wrapping_sub(time_base) as u64;
+        bad |= dt > u32::MAX as u64 || e.y >= 0x8000;
+        let word = (dt & 0xFFFF_FFFF)
+            | (e.x as u64) << 32
+            | ((e.y & 0x7FFF) as u64) << 48
+            | (e.polarity as u64) << 63;
         out.copy_from_slice(&word.to_le_bytes());
+    }
+    if bad {
+        let e = ev
+            .iter()
+            .find(|e| {
+                let dt = e.t_ns.checked_sub(time_base);
+                dt.is_none_or(|d| !(0..=u32::MAX as i64).contains(&d)) || e.y >= 0x8000
+            })
+            .expect("flagged event");
+        return Err(CdrError::Invalid {
+            field: "events",
+            msg: format!(
+                "event (t {} ns, y {}) not representable in `mono`",
+                e.t_ns, e.y
+            ),
+        });
     }
     Ok(())
 }
@@ -197,25 +212,34 @@ impl EventDecoder {
                         ),
                     });
                 }
-                events.reserve(raw.events.len() / 8);
-                for c in raw.events.chunks_exact(8) {
-                    let mut b = [0u8; 8];
-                    b.copy_from_slice(c);
-                    let p = if raw.is_bigendian {
-                        u64::from_be_bytes(b)
-                    } else {
-                        u64::from_le_bytes(b)
-                    };
-                    let x = (p >> 32) as u16;
-                    let y = ((p >> 48) & 0x7FFF) as u16;
-                    if (x as u32) < w && (y as u32) < h {
-                        events.push(Event {
+                // One branch-free pass over exact-size 8-byte chunks into a vector of exact
+                // capacity; events outside the sensor (rare: corrupt or foreign data) are
+                // removed afterwards.
+                let big = raw.is_bigendian;
+                let mut outside = false;
+                events = raw
+                    .events
+                    .chunks_exact(8)
+                    .map(|c| {
+                        let b: [u8; 8] = c.try_into().expect("8-byte chunk");
+                        let p = if big {
+                            u64::from_be_bytes(b)
+                        } else {
+                            u64::from_le_bytes(b)
+                        };
+                        let x = (p >> 32) as u16;
+                        let y = ((p >> 48) & 0x7FFF) as u16;
+                        outside |= (x as u32) >= w || (y as u32) >= h;
+                        Event {
                             t_ns: tb.saturating_add((p & 0xFFFF_FFFF) as i64),
                             x,
                             y,
                             polarity: p >> 63 != 0,
-                        });
-                    }
+                        }
+                    })
+                    .collect();
+                if outside {
+                    events.retain(|e| (e.x as u32) < w && (e.y as u32) < h);
                 }
             }
             "libcaer_cmp" => decode_libcaer_cmp(raw.events, tb, w, h, &mut events),
@@ -227,7 +251,9 @@ impl EventDecoder {
                 });
             }
         }
-        events.sort_by_key(|e| e.t_ns);
+        if !events.is_sorted_by_key(|e| e.t_ns) {
+            events.sort_by_key(|e| e.t_ns);
+        }
         // Packet time: the header stamp, unless an event is later than it.
         let t_ns = events
             .last()
@@ -407,6 +433,30 @@ mod tests {
         assert_eq!(word, 500 | 345 << 32 | 259 << 48);
         let back = EventDecoder::new().decode(w.as_bytes()).unwrap();
         assert_eq!(back, p);
+    }
+
+    #[test]
+    fn mono_events_outside_the_sensor_are_dropped() {
+        let mut p = packet();
+        let mut w = CdrWriter::new();
+        write_mono(&mut w, &p, 0..3, p.t_ns, 0, "ev").unwrap();
+        // Same payload, declared 300 px wide: the event at x = 345 is outside.
+        let mut narrow = packet();
+        narrow.width = 300;
+        let mut w2 = CdrWriter::new();
+        write_mono(&mut w2, &narrow, 0..3, p.t_ns, 0, "ev").unwrap();
+        let back = EventDecoder::new().decode(w2.as_bytes()).unwrap();
+        p.events.remove(1);
+        assert_eq!(back.events, p.events);
+        assert_eq!(back.width, 300);
+        assert_eq!(
+            EventDecoder::new()
+                .decode(w.as_bytes())
+                .unwrap()
+                .events
+                .len(),
+            3
+        );
     }
 
     #[test]

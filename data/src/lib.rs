@@ -22,6 +22,7 @@ pub mod cdr;
 pub mod datasets;
 pub mod error;
 pub mod event_codec;
+mod lz4_frame;
 pub mod mcap_reader;
 pub mod mcap_writer;
 pub mod metrics;
@@ -53,7 +54,7 @@ pub fn write_streams(
 }
 
 /// Write a whole recording into an open writer (see [`write_streams`]).
-pub fn write_streams_to<W: std::io::Write + std::io::Seek>(
+pub fn write_streams_to<W: std::io::Write>(
     w: &mut LogWriter<W>,
     s: &ftq_core::msg::Streams,
 ) -> Result<(), LogError> {

@@ -195,6 +195,9 @@ struct Scanner<'o, S: MessageSink> {
     pending_thrust: Option<(Nanos, [f64; 4])>,
     report: ReadReport,
     last_t: Option<Nanos>,
+    /// Decompressed chunk records (re-used from chunk to chunk).
+    chunk_buf: Vec<u8>,
+    zstd: Option<zstd::bulk::Decompressor<'static>>,
 }
 
 fn prefix(topic: &str) -> &str {
@@ -423,21 +426,53 @@ impl<S: MessageSink> Scanner<'_, S> {
             ));
         }
         let n = n as usize;
-        // Decompress with the declared size as a hard limit, then check size and CRC, before
-        // using any of it: a corrupt chunk is dropped entirely.
-        let raw: std::borrow::Cow<[u8]> = match header.compression.as_str() {
-            "" => std::borrow::Cow::Borrowed(&data[..]),
-            "zstd" => std::borrow::Cow::Owned(
-                zstd::bulk::decompress(&data, n).map_err(|e| format!("zstd: {e}; {span}"))?,
-            ),
+        let compression = header.compression.as_str();
+        let mut buf = std::mem::take(&mut self.chunk_buf);
+        let r = self.chunk_records(
+            compression,
+            &data,
+            n,
+            &mut buf,
+            header.uncompressed_crc,
+            at,
+            &span,
+        );
+        self.chunk_buf = buf;
+        r
+    }
+
+    /// Decompress a chunk's records (into the re-used `buf`), check their size, CRC and framing,
+    /// and only then hand them on: a corrupt chunk is dropped entirely.
+    #[allow(clippy::too_many_arguments)]
+    fn chunk_records(
+        &mut self,
+        compression: &str,
+        data: &[u8],
+        n: usize,
+        buf: &mut Vec<u8>,
+        crc: u32,
+        at: u64,
+        span: &str,
+    ) -> Result<(), String> {
+        // The declared size is a hard limit on decompression.
+        let raw: &[u8] = match compression {
+            "" => data,
+            "zstd" => {
+                buf.clear();
+                buf.reserve(n);
+                let dec = match &mut self.zstd {
+                    Some(d) => d,
+                    None => self
+                        .zstd
+                        .insert(zstd::bulk::Decompressor::new().map_err(|e| format!("zstd: {e}"))?),
+                };
+                dec.decompress_to_buffer(data, buf)
+                    .map_err(|e| format!("zstd: {e}; {span}"))?;
+                buf
+            }
             "lz4" => {
-                use std::io::Read;
-                let dec = lz4::Decoder::new(&data[..]).map_err(|e| format!("lz4: {e}; {span}"))?;
-                let mut out = Vec::with_capacity(n);
-                dec.take(n as u64 + 1)
-                    .read_to_end(&mut out)
-                    .map_err(|e| format!("lz4: {e}; {span}"))?;
-                std::borrow::Cow::Owned(out)
+                crate::lz4_frame::decompress(data, n, buf).map_err(|e| format!("{e}; {span}"))?;
+                buf
             }
             other => return Err(format!("unsupported chunk compression `{other}`; {span}")),
         };
@@ -447,42 +482,69 @@ impl<S: MessageSink> Scanner<'_, S> {
                 raw.len()
             ));
         }
-        if header.uncompressed_crc != 0 {
-            let crc = crc32fast::hash(&raw);
-            if crc != header.uncompressed_crc {
-                return Err(format!(
-                    "chunk CRC {crc:08x} != {:08x}; {span}",
-                    header.uncompressed_crc
-                ));
+        if crc != 0 {
+            let got = crc32fast::hash(raw);
+            if got != crc {
+                return Err(format!("chunk CRC {got:08x} != {crc:08x}; {span}"));
             }
         }
-        let mut records = Vec::new();
+        // Check the framing of every record before using any.
         let mut pos = 0usize;
         while pos < raw.len() {
-            if raw.len() - pos < 9 {
-                return Err(format!("chunk ends inside a record header; {span}"));
+            let (opcode, body, next) = next_record(raw, pos).map_err(|e| format!("{e}; {span}"))?;
+            match opcode {
+                op::SCHEMA | op::CHANNEL => {
+                    check_lengths(opcode, body).map_err(|e| format!("{e}; {span}"))?;
+                    mcap::read::parse_record(opcode, body).map_err(|e| format!("{e}; {span}"))?;
+                }
+                op::MESSAGE if body.len() < MESSAGE_HEADER_LEN => {
+                    return Err(format!(
+                        "message record of {} bytes is shorter than its header; {span}",
+                        body.len()
+                    ));
+                }
+                _ => {}
             }
-            let opcode = raw[pos];
-            let len = u64::from_le_bytes(raw[pos + 1..pos + 9].try_into().expect("8 bytes"));
-            let start = pos + 9;
-            if len > (raw.len() - start) as u64 {
-                return Err(format!("record of {len} bytes overruns the chunk; {span}"));
-            }
-            let body = &raw[start..start + len as usize];
-            if matches!(opcode, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
-                check_lengths(opcode, body).map_err(|e| format!("{e}; {span}"))?;
-                records.push(
-                    mcap::read::parse_record(opcode, body).map_err(|e| format!("{e}; {span}"))?,
-                );
-            }
-            pos = start + len as usize;
+            pos = next;
         }
         self.report.chunks += 1;
-        for r in records {
-            self.record(r, at);
+        let mut pos = 0usize;
+        while pos < raw.len() {
+            let (opcode, body, next) = next_record(raw, pos).expect("checked above");
+            match opcode {
+                op::MESSAGE => {
+                    let channel = u16::from_le_bytes([body[0], body[1]]);
+                    let log_time = u64::from_le_bytes(body[6..14].try_into().expect("8 bytes"));
+                    self.message(channel, log_time, &body[MESSAGE_HEADER_LEN..], at);
+                }
+                op::SCHEMA | op::CHANNEL => {
+                    let r = mcap::read::parse_record(opcode, body).expect("checked above");
+                    self.record(r, at);
+                }
+                _ => {}
+            }
+            pos = next;
         }
         Ok(())
     }
+}
+
+/// Message record header: channel id u16, sequence u32, log time u64, publish time u64.
+const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;
+
+/// The record at `pos` of a chunk's records: `(opcode, body, position of the next record)`.
+fn next_record(raw: &[u8], pos: usize) -> Result<(u8, &[u8], usize), String> {
+    if raw.len() - pos < 9 {
+        return Err("chunk ends inside a record header".into());
+    }
+    let opcode = raw[pos];
+    let len = u64::from_le_bytes(raw[pos + 1..pos + 9].try_into().expect("8 bytes"));
+    let start = pos + 9;
+    if len > (raw.len() - start) as u64 {
+        return Err(format!("record of {len} bytes overruns the chunk"));
+    }
+    let end = start + len as usize;
+    Ok((opcode, &raw[start..end], end))
 }
 
 /// Read an MCAP log from memory, sending every decoded message to `sink` in file order.
@@ -509,6 +571,8 @@ pub fn scan_mcap<S: MessageSink>(
             chunks: 0,
         },
         last_t: None,
+        chunk_buf: Vec::new(),
+        zstd: None,
     };
     let magic = mcap::MAGIC;
     if bytes.len() < magic.len() {

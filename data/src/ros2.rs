@@ -280,6 +280,7 @@ pub fn read_range(data: &[u8]) -> Result<RangeSample, CdrError> {
 // Image
 
 pub fn write_image(w: &mut CdrWriter, m: &Image, frame: &str) {
+    w.reserve(48 + frame.len() + m.data.len());
     write_header(w, m.t_ns, frame);
     w.u32(m.height);
     w.u32(m.width);

@@ -245,8 +245,20 @@ fn corrupt_chunk_is_skipped_and_the_rest_read() {
     };
     let mut bytes = write_mem(&s, opts);
     let full = read_mcap_bytes(&bytes, &ReadOptions::default()).unwrap();
+    // Flip 64 bytes inside the compressed records of the chunk that holds the file's middle
+    // (record framing intact: the reader must notice through the chunk's CRC / decompression).
     let mid = bytes.len() / 2;
-    for b in &mut bytes[mid..mid + 64] {
+    let mut pos = 8;
+    let body = loop {
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        if bytes[pos] == 0x06 && pos + 9 + len > mid {
+            break pos + 9..pos + 9 + len;
+        }
+        pos += 9 + len;
+    };
+    let at = body.start + body.len() / 2;
+    assert!(body.len() > 200);
+    for b in &mut bytes[at..at + 64] {
         *b ^= 0x5A;
     }
     let log = read_mcap_bytes(&bytes, &ReadOptions::default()).unwrap();
@@ -320,4 +332,80 @@ fn reads_real_event_packets_libcaer_cmp() {
         .filter(|e| e.polarity)
         .count();
     assert!(on > n / 10 && on < n * 9 / 10, "both polarities present");
+}
+
+/// The summary section, chunk indexes and message indexes are what an indexed MCAP reader uses
+/// (Foxglove, `mcap` CLI): check them with the `mcap` crate's own reader, for every compression.
+#[test]
+fn summary_and_indexes_agree_with_the_mcap_crate_reader() {
+    let s = synth::streams(&SynthSpec {
+        duration_s: 0.5,
+        ..Default::default()
+    });
+    for compression in [
+        LogCompression::Lz4,
+        LogCompression::Zstd,
+        LogCompression::None,
+    ] {
+        let opts = LogOptions {
+            compression,
+            chunk_size: 32 << 10,
+            ..Default::default()
+        };
+        let bytes = write_mem(&s, opts);
+        // Sequential reading (checks chunk CRCs and decompression).
+        let stream: Vec<_> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("summary");
+        let stats = summary.stats.as_ref().expect("statistics");
+        assert_eq!(stats.message_count, stream.len() as u64, "{compression:?}");
+        assert_eq!(stats.chunk_count as usize, summary.chunk_indexes.len());
+        assert_eq!(stats.channel_count as usize, summary.channels.len());
+        assert_eq!(stats.schema_count as usize, summary.schemas.len());
+        assert_eq!(
+            stats.message_start_time,
+            stream.iter().map(|m| m.log_time).min().unwrap()
+        );
+        assert_eq!(
+            stats.message_end_time,
+            stream.iter().map(|m| m.log_time).max().unwrap()
+        );
+        let per_channel: u64 = stats.channel_message_counts.values().sum();
+        assert_eq!(per_channel, stats.message_count);
+        assert!(summary.chunk_indexes.len() > 3);
+        // Every message reached through the indexes equals the one read in sequence.
+        let mut indexed = Vec::new();
+        for ci in &summary.chunk_indexes {
+            let idx = summary.read_message_indexes(&bytes, ci).unwrap();
+            for entries in idx.values() {
+                for e in entries {
+                    let m = summary.seek_message(&bytes, ci, e).unwrap();
+                    assert_eq!(m.log_time, e.log_time);
+                    indexed.push((
+                        m.log_time,
+                        m.channel.topic.clone(),
+                        m.sequence,
+                        m.data.to_vec(),
+                    ));
+                }
+            }
+        }
+        let mut seq: Vec<_> = stream
+            .iter()
+            .map(|m| {
+                (
+                    m.log_time,
+                    m.channel.topic.clone(),
+                    m.sequence,
+                    m.data.to_vec(),
+                )
+            })
+            .collect();
+        indexed.sort();
+        seq.sort();
+        assert_eq!(indexed.len(), seq.len());
+        assert!(indexed == seq, "{compression:?}: indexed messages differ");
+    }
 }

@@ -119,32 +119,38 @@ fn python_mcap_readers_read_ftq_logs_message_by_message() {
         duration_s: 0.6,
         ..Default::default()
     });
-    // Message by message, as the simulator streams into the writer.
-    let mut w = LogWriter::create(
-        &log,
-        LogOptions {
-            chunk_size: 64 << 10,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    write_streams_to(&mut w, &s).unwrap();
-    w.finish().unwrap();
     std::fs::write(&expected, serde_json::to_string(&dump(&s)).unwrap()).unwrap();
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_mcap.py");
-    let out = Command::new("python3")
-        .arg(script)
-        .arg(&log)
-        .arg(&expected)
-        .output()
+    for compression in [LogCompression::Lz4, LogCompression::Zstd] {
+        // Message by message, as the simulator streams into the writer.
+        let mut w = LogWriter::create(
+            &log,
+            LogOptions {
+                compression,
+                chunk_size: 64 << 10,
+                ..Default::default()
+            },
+        )
         .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success(), "check_mcap.py failed:\n{text}");
-    assert!(text.contains("ok:"), "{text}");
-    println!("{text}");
+        write_streams_to(&mut w, &s).unwrap();
+        w.finish().unwrap();
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_mcap.py");
+        let out = Command::new("python3")
+            .arg(script)
+            .arg(&log)
+            .arg(&expected)
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            out.status.success(),
+            "check_mcap.py failed on the {compression:?} log:\n{text}"
+        );
+        assert!(text.contains("ok:"), "{text}");
+        println!("{compression:?}: {text}");
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
