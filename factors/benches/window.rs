@@ -104,50 +104,60 @@ fn update_schur_with_range_factors(bencher: divan::Bencher) {
 fn breakdown(range: bool) {
     let mut s = setup(config(range, true));
     let reps = 200;
-    let (mut total, mut lin, mut solve, mut opt) = (
-        Duration::ZERO,
-        Duration::ZERO,
-        Duration::ZERO,
-        Duration::ZERO,
-    );
-    let (mut prep, mut sol, mut post) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+    let mut t = [Duration::ZERO; 10];
     let mut last = None;
     for _ in 0..reps {
         let mut sm = s.smoother.clone();
         let t0 = Instant::now();
         let est = sm.add_frame(&input(&s.next), &mut s.init).unwrap();
-        total += t0.elapsed();
-        let sum = est.summary.clone().unwrap();
-        prep += est.time_prepare;
-        sol += est.time_solve;
-        post += est.time_post;
-        lin += sum.time_linearize;
-        solve += sum.time_linear_solve;
-        opt += sum.time_total;
+        t[0] += t0.elapsed();
+        let f = est.fast_summary.clone().expect("fast backend");
+        for (k, d) in [
+            est.time_prepare,
+            est.time_solve,
+            est.time_post,
+            f.time_total,
+            f.time_linearize,
+            f.time_schur,
+            f.time_factorize,
+            f.time_dogleg,
+            f.time_cost,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            t[k + 1] += d;
+        }
         last = Some(est);
     }
     let est = last.unwrap();
     let us = |d: Duration| d.as_secs_f64() * 1e6 / reps as f64;
-    let sum = est.summary.unwrap();
+    let f = est.fast_summary.unwrap();
     println!(
-        "breakdown (range factors {}): {} frames, {} landmarks, {} reprojection + {} range residuals, \
-         {} iterations; per update: total {:.0} us = optimize {:.0} us (linearize+assemble {:.0} us, \
-         linear solve incl. Schur+factorize {:.0} us, other {:.0} us); window prepare {:.0} us, \
-         problem build {:.0} us, cull {:.0} us",
-        range,
+        "breakdown (range factors {range}), mean of {reps} updates: {} frames ({}x{} reduced system), \
+         {} landmarks, {} reprojection + {} range residuals, {} iterations ({} accepted); \
+         total {:.0} us = prepare {:.0} + problem build {:.0} + optimize {:.0} + cull {:.0}; \
+         optimize = linearize {:.0} + Schur {:.0} + factorize/solve {:.0} + dogleg {:.0} + trial cost {:.0} \
+         + other {:.0}",
         est.frames,
+        f.reduced_dim,
+        f.reduced_dim,
         est.landmarks,
         est.reprojection_factors,
         est.range_factors,
-        sum.iterations,
-        us(total),
-        us(opt),
-        us(lin),
-        us(solve),
-        us(opt) - us(lin) - us(solve),
-        us(prep),
-        us(sol) - us(opt),
-        us(post)
+        f.iterations,
+        f.accepted_steps,
+        us(t[0]),
+        us(t[1]),
+        us(t[2]) - us(t[4]),
+        us(t[4]),
+        us(t[3]),
+        us(t[5]),
+        us(t[6]),
+        us(t[7]),
+        us(t[8]),
+        us(t[9]),
+        us(t[4]) - us(t[5]) - us(t[6]) - us(t[7]) - us(t[8]) - us(t[9]),
     );
 }
 

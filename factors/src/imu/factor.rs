@@ -27,7 +27,7 @@
 //! [`ImuSegment::reintegrate`] re-runs the stored samples at the new bias (the smoother does this
 //! between solves).
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use ftq_core::so3;
 use ftq_solver::factor::value;
@@ -49,6 +49,9 @@ pub struct ImuInterval {
 pub struct ImuSegment {
     intervals: Vec<ImuInterval>,
     pim: Preintegrated,
+    /// [`ImuFactor::sqrt_information`] of `pim`, computed on first use (None: not positive
+    /// definite); cleared whenever the preintegration changes.
+    sqrt_info: OnceLock<Option<SMatrix<f64, 15, 15>>>,
 }
 
 impl ImuSegment {
@@ -57,11 +60,13 @@ impl ImuSegment {
         ImuSegment {
             intervals: Vec::new(),
             pim: Preintegrated::new(params, bias_hat),
+            sqrt_info: OnceLock::new(),
         }
     }
     /// Append one interval (integrated immediately).
     pub fn push(&mut self, iv: ImuInterval) -> Result<(), PreintError> {
         self.pim.integrate(&iv.acc, &iv.gyro, iv.dt)?;
+        self.sqrt_info = OnceLock::new();
         self.intervals.push(iv);
         Ok(())
     }
@@ -74,6 +79,7 @@ impl ImuSegment {
     }
     /// Re-integrate every interval at a new linearization bias.
     pub fn reintegrate(&mut self, bias_hat: ImuBias) {
+        self.sqrt_info = OnceLock::new();
         self.pim.reset(bias_hat);
         for iv in &self.intervals {
             // intervals were validated when pushed
@@ -87,6 +93,16 @@ impl ImuSegment {
     /// The raw intervals.
     pub fn intervals(&self) -> &[ImuInterval] {
         &self.intervals
+    }
+    /// [`ImuFactor::sqrt_information`] of the preintegration, cached until the segment changes.
+    pub fn sqrt_information(&self) -> Result<SMatrix<f64, 15, 15>, SolverError> {
+        match self
+            .sqrt_info
+            .get_or_init(|| ImuFactor::sqrt_information(&self.pim).ok())
+        {
+            Some(w) => Ok(*w),
+            None => ImuFactor::sqrt_information(&self.pim),
+        }
     }
 }
 
@@ -172,6 +188,18 @@ impl ImuFactor {
         NoiseModel::covariance(DMatrix::from_column_slice(15, 15, c.as_slice()))
     }
 
+    /// The upper-triangular square-root information `W` (`W^T W = covariance^-1`) of
+    /// [`ImuFactor::covariance`], fixed-size: the same matrix as the `SqrtInformation` of
+    /// [`ImuFactor::noise_model`] (symmetrized inverse, then Cholesky).
+    pub fn sqrt_information(pim: &Preintegrated) -> Result<SMatrix<f64, 15, 15>, SolverError> {
+        let not_pd = || SolverError::NotPositiveDefinite {
+            what: "15x15 IMU covariance".into(),
+        };
+        let inv = Self::covariance(pim).try_inverse().ok_or_else(not_pd)?;
+        let chol = nalgebra::Cholesky::new((inv + inv.transpose()) * 0.5).ok_or_else(not_pd)?;
+        Ok(chol.l().transpose())
+    }
+
     /// Residual and the Jacobian blocks as fixed-size matrices.
     #[allow(clippy::type_complexity)]
     fn evaluate(
@@ -185,53 +213,67 @@ impl ImuFactor {
         let tj: &SE3 = value(values, self.keys[3]);
         let vj: &VectorN<3> = value(values, self.keys[4]);
         let bj: &VectorN<6> = value(values, self.keys[5]);
-        let bias = ImuBias::from_vector(bi);
-        let c = self.pim.bias_corrected(&bias);
-        let t = self.pim.dt();
-        let g = self.pim.params().gravity;
-        let rit = ti.r.transpose();
-        let e = c.delta_R.transpose() * rit * tj.r;
-        let r_r = so3::log(&e);
-        let d_p = tj.p - ti.p - vi * t - 0.5 * g * t * t;
-        let d_v = vj - vi - g * t;
-        let q_p = rit * d_p;
-        let q_v = rit * d_v;
-        let mut r = SMatrix::<f64, 15, 1>::zeros();
-        r.fixed_rows_mut::<3>(0).copy_from(&r_r);
-        r.fixed_rows_mut::<3>(3).copy_from(&(q_p - c.delta_p));
-        r.fixed_rows_mut::<3>(6).copy_from(&(q_v - c.delta_v));
-        r.fixed_rows_mut::<6>(9).copy_from(&(bj - bi));
-        if !with_jac {
-            return (r, None);
-        }
-        let jinv = so3::right_jacobian_inv(&r_r);
-        let mut j = [SMatrix::<f64, 15, 6>::zeros(); 6];
-        // pose_i (dR, dp)
-        j[0].fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&(-jinv * tj.r.transpose() * ti.r));
-        j[0].fixed_view_mut::<3, 3>(3, 0).copy_from(&so3::hat(&q_p));
-        j[0].fixed_view_mut::<3, 3>(3, 3)
-            .copy_from(&(-Matrix3::identity()));
-        j[0].fixed_view_mut::<3, 3>(6, 0).copy_from(&so3::hat(&q_v));
-        // vel_i (only the first 3 columns are used)
-        j[1].fixed_view_mut::<3, 3>(3, 0).copy_from(&(-rit * t));
-        j[1].fixed_view_mut::<3, 3>(6, 0).copy_from(&(-rit));
-        // bias_i
-        j[2].fixed_view_mut::<3, 6>(0, 0)
-            .copy_from(&(-jinv * e.transpose() * c.dR_db));
-        j[2].fixed_view_mut::<3, 6>(3, 0).copy_from(&(-c.dp_db));
-        j[2].fixed_view_mut::<3, 6>(6, 0).copy_from(&(-c.dv_db));
-        for k in 0..6 {
-            j[2][(9 + k, k)] = -1.0;
-            j[5][(9 + k, k)] = 1.0;
-        }
-        // pose_j
-        j[3].fixed_view_mut::<3, 3>(0, 0).copy_from(&jinv);
-        j[3].fixed_view_mut::<3, 3>(3, 3).copy_from(&(rit * tj.r));
-        // vel_j
-        j[4].fixed_view_mut::<3, 3>(6, 0).copy_from(&rit);
-        (r, Some(j))
+        imu_residual(&self.pim, [ti, tj], [vi, vj], [bi, bj], with_jac)
     }
+}
+
+/// The IMU factor's residual (see the module docs) at poses, velocities and biases of `i` and
+/// `j`, with the Jacobian blocks `[pose_i, vel_i, bias_i, pose_j, vel_j, bias_j]` (15x6 each;
+/// only the first 3 columns of the velocity blocks are used) when `with_jac`.
+#[allow(clippy::type_complexity)]
+pub(crate) fn imu_residual(
+    pim: &Preintegrated,
+    [ti, tj]: [&SE3; 2],
+    [vi, vj]: [&Vector3<f64>; 2],
+    [bi, bj]: [&VectorN<6>; 2],
+    with_jac: bool,
+) -> (SMatrix<f64, 15, 1>, Option<[SMatrix<f64, 15, 6>; 6]>) {
+    let bias = ImuBias::from_vector(bi);
+    let c = pim.bias_corrected(&bias);
+    let t = pim.dt();
+    let g = pim.params().gravity;
+    let rit = ti.r.transpose();
+    let e = c.delta_R.transpose() * rit * tj.r;
+    let r_r = so3::log(&e);
+    let d_p = tj.p - ti.p - vi * t - 0.5 * g * t * t;
+    let d_v = vj - vi - g * t;
+    let q_p = rit * d_p;
+    let q_v = rit * d_v;
+    let mut r = SMatrix::<f64, 15, 1>::zeros();
+    r.fixed_rows_mut::<3>(0).copy_from(&r_r);
+    r.fixed_rows_mut::<3>(3).copy_from(&(q_p - c.delta_p));
+    r.fixed_rows_mut::<3>(6).copy_from(&(q_v - c.delta_v));
+    r.fixed_rows_mut::<6>(9).copy_from(&(bj - bi));
+    if !with_jac {
+        return (r, None);
+    }
+    let jinv = so3::right_jacobian_inv(&r_r);
+    let mut j = [SMatrix::<f64, 15, 6>::zeros(); 6];
+    // pose_i (dR, dp)
+    j[0].fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(-jinv * tj.r.transpose() * ti.r));
+    j[0].fixed_view_mut::<3, 3>(3, 0).copy_from(&so3::hat(&q_p));
+    j[0].fixed_view_mut::<3, 3>(3, 3)
+        .copy_from(&(-Matrix3::identity()));
+    j[0].fixed_view_mut::<3, 3>(6, 0).copy_from(&so3::hat(&q_v));
+    // vel_i (only the first 3 columns are used)
+    j[1].fixed_view_mut::<3, 3>(3, 0).copy_from(&(-rit * t));
+    j[1].fixed_view_mut::<3, 3>(6, 0).copy_from(&(-rit));
+    // bias_i
+    j[2].fixed_view_mut::<3, 6>(0, 0)
+        .copy_from(&(-jinv * e.transpose() * c.dR_db));
+    j[2].fixed_view_mut::<3, 6>(3, 0).copy_from(&(-c.dp_db));
+    j[2].fixed_view_mut::<3, 6>(6, 0).copy_from(&(-c.dv_db));
+    for k in 0..6 {
+        j[2][(9 + k, k)] = -1.0;
+        j[5][(9 + k, k)] = 1.0;
+    }
+    // pose_j
+    j[3].fixed_view_mut::<3, 3>(0, 0).copy_from(&jinv);
+    j[3].fixed_view_mut::<3, 3>(3, 3).copy_from(&(rit * tj.r));
+    // vel_j
+    j[4].fixed_view_mut::<3, 3>(6, 0).copy_from(&rit);
+    (r, Some(j))
 }
 
 fn to_dmat<const C: usize>(m: &SMatrix<f64, 15, 6>) -> DMatrix<f64> {

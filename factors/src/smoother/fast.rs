@@ -1,46 +1,88 @@
 //! The smoother's fast backend: Powell's dogleg with the Schur complement on landmarks,
-//! specialised to the window's structure and fixed-size blocks.
+//! specialised to the window's structure, with fixed-size blocks and reused buffers.
 //!
 //! It solves the same problem as the generic path (the factor graph handed to
-//! `ftq_solver::optimize`), with the same cost, whitening and robust (Triggs-corrected) kernels:
+//! `ftq_solver::optimize`), with the same cost, whitening and the same dogleg decisions and
+//! stopping rules (`ftq_solver::SolverOptions` defaults), so both give the same steps to
+//! rounding (tested in `smoother::tests`) — except for residuals in a robust kernel's region of
+//! negative curvature (Huber beyond its scale, Cauchy), where this backend only rescales by
+//! `sqrt(rho')` (see [`robustify`]) while `ftq_solver::RobustKernel::correct` applies the Triggs
+//! correction, which is singular for Huber there.
 //!
-//! - frame-only factors (IMU factors, priors, fixation, attitude and marginal priors; a few per
-//!   window) are linearized through the [`ftq_solver::Factor`] trait and scattered into the dense frame
-//!   block `A` (15 tangent dimensions per frame: `dR, dp, v, b`);
-//! - landmark factors (reprojection, range-height, landmark priors; hundreds) are evaluated with
-//!   fixed-size math ([`reprojection_jacobians`], [`range_height_jacobians`]) into the frame
-//!   block, the frame-landmark blocks `B_fl` (6x3, pose rows only) and the landmark blocks
-//!   `C_l` (3x3).
+//! # Layout
 //!
-//! One iteration: with `g = J^T e`, the Gauss-Newton step solves `H h = -g` by eliminating the
-//! landmarks, `S = A - sum_l B_l C_l^-1 B_l^T`, `S h_f = -g_f + sum_l B_l C_l^-1 g_l` (dense
-//! Cholesky, faer), `h_l = C_l^-1 (-g_l - B_l^T h_f)`; the Cauchy step is
-//! `h_sd = -(|g|^2 / g^T H g) g`; the dogleg step is the usual combination clipped to the trust
-//! radius `Delta`, accepted when the gain ratio exceeds 1e-3 (`Delta <- max(Delta, 3|h|)` above
-//! 0.75, `Delta <- Delta / 2` below 0.25). Every trial counts as one iteration of the budget.
+//! The frame block has 15 tangent dimensions per frame, `[dR, dp, v, b]`, `nf = 15 N`.
+//! - IMU factors (frame `k` to `k + 1`) are evaluated with fixed-size math
+//!   (`imu_residual`, 15x30 Jacobian), whitened by the segment's cached 15x15 square-root
+//!   information, and `J^T J` is scattered into the two diagonal and one sub-diagonal 15x15
+//!   blocks of the frame Hessian `A` (dense, lower triangle, column-major, `nf x nf`);
+//! - the other frame-only factors (priors, fixation, attitude and marginal priors; one to three
+//!   per window) are linearized through the [`ftq_solver::Factor`] trait;
+//! - landmark factors are grouped by landmark: each landmark has a list of links (frame,
+//!   optional pixel, optional range height), ordered by frame. A link's reprojection residual
+//!   (2x6 pose and 2x3 landmark Jacobians) and range residual (1x6, 1x3) give a 6x6 pose block of
+//!   `A`, a 6x3 block `B` (pose rows only) and a 3x3 contribution to the landmark block `C_l`.
+//!
+//! # One linear solve
+//!
+//! With `g = J^T e`, the Gauss-Newton step solves `H h = -g` by eliminating the landmarks:
+//! `S = A - sum_l B_l C_l^-1 B_l^T` is accumulated landmark by landmark into a dense copy of `A`
+//! (`T_a = B_a C_l^-1`, `S_ab -= T_a B_b^T` for the link pairs `a <= b`, lower triangle),
+//! `r = -g_f + sum_l B_l C_l^-1 g_l`; `S` is factorized in place by a dense Cholesky (faer,
+//! sequential) and `h_f = S^-1 r`, then `h_l = C_l^-1 (-g_l - B_l^T h_f)`. The Cauchy step is
+//! `h_sd = -(|g|^2 / g^T H g) g` with `g^T H g = g_f^T A g_f + sum_l (g_l^T C_l g_l + 2 sum_a
+//! g_fa^T B_a g_l)`; the dogleg step is the usual combination clipped to the trust radius
+//! `Delta`, accepted when the gain ratio exceeds 1e-3 (`Delta <- max(Delta, 3|h|)` above 0.75,
+//! `Delta <- Delta / 2` below 0.25). Every trial counts as one iteration of the budget. After the
+//! last accepted step no re-linearization is done (its result would not be used).
+//!
+//! Every buffer lives in a [`FastWorkspace`] that the smoother keeps across updates, so an
+//! update allocates almost nothing (the frame-only trait factors allocate their small
+//! Jacobians).
 
 use std::time::{Duration, Instant};
 
-use faer::linalg::solvers::Solve;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+use faer::{Conj, MatMut, MatRef, Par};
 use ftq_core::camera::{Camera, Extrinsic};
 use ftq_solver::{KeyId, RobustKernel, SE3, Values, Variable, VectorN};
-use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, Vector2, Vector3};
+use nalgebra::{Matrix3, SMatrix, Vector2, Vector3};
 
 use super::window::NoisyFactor;
+use crate::imu::Preintegrated;
+use crate::imu::factor::imu_residual;
 use crate::range_height::range_height_jacobians;
 use crate::reprojection::reprojection_jacobians;
 
 type M6x3 = SMatrix<f64, 6, 3>;
+type M6 = SMatrix<f64, 6, 6>;
 type V6 = SMatrix<f64, 6, 1>;
+type M15 = SMatrix<f64, 15, 15>;
+
+/// Stopping rules of `ftq_solver::SolverOptions::default()` (the generic path's).
+const FUNCTION_TOLERANCE: f64 = 1e-8;
+const GRADIENT_TOLERANCE: f64 = 1e-10;
+const STEP_TOLERANCE: f64 = 1e-10;
+
+/// An IMU factor between frame `frame` and frame `frame + 1`.
+pub(super) struct ImuTerm<'a> {
+    pub frame: usize,
+    pub pim: &'a Preintegrated,
+    /// Upper-triangular square-root information of the 15-dim residual.
+    pub sqrt_info: M15,
+}
 
 /// The window problem for the fast backend.
 pub(super) struct FastProblem<'a, C: Camera> {
-    /// Keys of each frame's pose, velocity and bias (for the frame-only factors).
+    /// Keys of each frame's pose, velocity and bias (for the frame-only trait factors).
     pub frame_keys: Vec<[KeyId; 3]>,
     pub poses: Vec<SE3>,
     pub vels: Vec<Vector3<f64>>,
     pub biases: Vec<VectorN<6>>,
+    /// Frame-only factors other than the IMU factors.
     pub frame_factors: Vec<NoisyFactor>,
+    pub imu: Vec<ImuTerm<'a>>,
     pub landmarks: Vec<Vector3<f64>>,
     /// Landmark prior centre and sigma (None: no prior).
     pub landmark_prior: Option<(Vec<Vector3<f64>>, f64)>,
@@ -66,11 +108,32 @@ pub struct FastSummary {
     pub final_cost: f64,
     pub iterations: usize,
     pub accepted_steps: usize,
+    /// Residuals, Jacobians and their accumulation into `A`, `B`, `C`, `g`.
     pub time_linearize: Duration,
-    pub time_linear_solve: Duration,
+    /// The landmark elimination `S = A - B C^-1 B^T` and its right-hand side.
+    pub time_schur: Duration,
+    /// Dense Cholesky of `S`, the triangular solves and the landmark back-substitution.
+    pub time_factorize: Duration,
+    /// Cauchy point, dogleg combination, model decrease.
+    pub time_dogleg: Duration,
+    /// Cost of the trial states.
+    pub time_cost: Duration,
     pub time_total: Duration,
+    /// Size of the reduced (frame) system.
+    pub reduced_dim: usize,
 }
 
+/// One (landmark, frame) pair: the frame, the pixel (reprojection factor) and the height
+/// (range factor), each optional.
+#[derive(Debug, Clone, Copy)]
+struct Link {
+    frame: usize,
+    pixel: Option<Vector2<f64>>,
+    height: Option<f64>,
+}
+
+/// The optimization variables.
+#[derive(Debug, Clone, Default)]
 struct State {
     poses: Vec<SE3>,
     vels: Vec<Vector3<f64>>,
@@ -78,19 +141,45 @@ struct State {
     landmarks: Vec<Vector3<f64>>,
 }
 
-struct Linear {
-    /// Dense frame block (upper and lower filled), 15 N.
-    a: DMatrix<f64>,
-    gf: DVector<f64>,
-    /// Per landmark: C (3x3), g_l, and its frame blocks (frame, B 6x3).
+/// Buffers of the fast backend, reused across iterations and updates.
+#[derive(Debug, Clone, Default)]
+pub struct FastWorkspace {
+    nf: usize,
+    /// Frame Hessian `A` (lower triangle, column-major nf x nf).
+    a: Vec<f64>,
+    /// Reduced system `S`, then its Cholesky factor (lower triangle).
+    s: Vec<f64>,
+    gf: Vec<f64>,
+    /// Right-hand side, then the Gauss-Newton frame step.
+    hf_gn: Vec<f64>,
+    hf: Vec<f64>,
+    sdf: Vec<f64>,
+    tmp: Vec<f64>,
     c: Vec<Matrix3<f64>>,
+    cinv: Vec<Matrix3<f64>>,
     gl: Vec<Vector3<f64>>,
-    b: Vec<Vec<(usize, M6x3)>>,
-    cost: f64,
+    hl_gn: Vec<Vector3<f64>>,
+    hl: Vec<Vector3<f64>>,
+    sdl: Vec<Vector3<f64>>,
+    /// `B` per link.
+    b: Vec<M6x3>,
+    /// Links of landmark `l`: `links[link_start[l]..link_start[l + 1]]`.
+    link_start: Vec<usize>,
+    links: Vec<Link>,
+    state: State,
+    trial: State,
 }
 
-/// Triggs-corrected robust kernel on a whitened residual `e` (dim R) with Jacobian rows `j`
-/// (R x K): returns rho(|e|^2) (the same correction as `ftq_solver::RobustKernel::correct`).
+/// Robust kernel on a whitened residual `e` (dim R) with Jacobian rows `j` (R x K), in place;
+/// returns rho(|e|^2).
+///
+/// With `s = |e|^2` and the kernel's derivatives `rho'`, `rho''`: when `rho'' > 0` the
+/// Triggs correction `J <- sqrt(rho') (I - alpha e e^T / s) J`, `e <- sqrt(rho') e / (1 - alpha)`,
+/// `alpha = 1 - sqrt(1 + 2 s rho'' / rho')`, makes `J^T J` and `J^T e` the Hessian and gradient of
+/// rho to second order; when `rho'' <= 0` (Huber's linear region, Cauchy everywhere) the
+/// correction would lower the curvature, down to a rank-deficient `J` (Huber: `alpha = 1`
+/// exactly, `e` scaled by `1 / 0`, decided by rounding), so the residual and Jacobian are only
+/// scaled by `sqrt(rho')` (iteratively reweighted least squares), Ceres' rule.
 fn robustify<const R: usize, const K: usize>(
     kernel: Option<RobustKernel>,
     e: &mut SMatrix<f64, R, 1>,
@@ -103,11 +192,10 @@ fn robustify<const R: usize, const K: usize>(
         return rho;
     }
     let sqrt_d1 = d1.sqrt();
-    let disc = 1.0 + 2.0 * s * d2 / d1;
-    let alpha = if d2 == 0.0 || disc <= 0.0 {
-        0.0
+    let alpha = if d2 > 0.0 {
+        1.0 - (1.0 + 2.0 * s * d2 / d1).sqrt()
     } else {
-        1.0 - disc.sqrt()
+        0.0
     };
     if let Some(j) = j {
         if alpha != 0.0 {
@@ -120,17 +208,53 @@ fn robustify<const R: usize, const K: usize>(
     rho
 }
 
-impl<C: Camera> FastProblem<'_, C> {
-    fn frame_values(&self, st: &State) -> Values {
-        let mut v = Values::new();
-        for (f, k) in self.frame_keys.iter().enumerate() {
-            v.insert_dyn(k[0], Box::new(st.poses[f]));
-            v.insert_dyn(k[1], Box::new(st.vels[f]));
-            v.insert_dyn(k[2], Box::new(st.biases[f]));
+/// `M[r0.., c0..] += m` for a block of a column-major `nf x nf` matrix.
+#[inline]
+fn add_block<const R: usize, const C: usize>(
+    m: &mut [f64],
+    nf: usize,
+    r0: usize,
+    c0: usize,
+    blk: &SMatrix<f64, R, C>,
+    sign: f64,
+) {
+    for c in 0..C {
+        let col = &mut m[(c0 + c) * nf + r0..(c0 + c) * nf + r0 + R];
+        for (r, v) in col.iter_mut().enumerate() {
+            *v += sign * blk[(r, c)];
         }
-        v
     }
+}
 
+/// `y = M x` for a symmetric column-major matrix of which only the lower triangle is read.
+fn sym_lower_mul(m: &[f64], nf: usize, x: &[f64], y: &mut [f64]) {
+    y.iter_mut().for_each(|v| *v = 0.0);
+    for c in 0..nf {
+        let col = &m[c * nf..(c + 1) * nf];
+        let xc = x[c];
+        y[c] += col[c] * xc;
+        let mut acc = 0.0;
+        for r in c + 1..nf {
+            y[r] += col[r] * xc;
+            acc += col[r] * x[r];
+        }
+        y[c] += acc;
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn dot3(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
+}
+
+fn pose_part(v: &[f64], f: usize) -> V6 {
+    V6::from_column_slice(&v[15 * f..15 * f + 6])
+}
+
+impl<C: Camera> FastProblem<'_, C> {
     /// Column offset of a frame key in the frame block.
     fn offset_of(&self, key: KeyId) -> Option<usize> {
         for (f, k) in self.frame_keys.iter().enumerate() {
@@ -143,16 +267,88 @@ impl<C: Camera> FastProblem<'_, C> {
         None
     }
 
-    /// Whitened, robustified reprojection residual with Jacobians (pose 2x6, landmark 2x3).
-    #[allow(clippy::type_complexity)]
+    /// Values holding only the keys of the frame-only trait factors.
+    fn frame_values(&self, st: &State) -> Values {
+        let mut v = Values::new();
+        for (fac, _) in &self.frame_factors {
+            for key in fac.keys() {
+                for (f, k) in self.frame_keys.iter().enumerate() {
+                    if k[0] == *key {
+                        v.insert_dyn(*key, Box::new(st.poses[f]));
+                    } else if k[1] == *key {
+                        v.insert_dyn(*key, Box::new(st.vels[f]));
+                    } else if k[2] == *key {
+                        v.insert_dyn(*key, Box::new(st.biases[f]));
+                    }
+                }
+            }
+        }
+        v
+    }
+
+    /// Group the observations and range readings by landmark (links ordered by frame).
+    fn build_links(&self, ws: &mut FastWorkspace) {
+        let nl = self.landmarks.len();
+        let mut count = vec![0usize; nl + 1];
+        for (_, li, _) in &self.obs {
+            count[*li + 1] += 1;
+        }
+        for (_, li, _) in &self.ranges {
+            count[*li + 1] += 1;
+        }
+        for l in 0..nl {
+            count[l + 1] += count[l];
+        }
+        // upper bound of links per landmark; compacted below
+        let mut fill = count.clone();
+        let mut tmp: Vec<Option<Link>> = vec![None; count[nl]];
+        let mut put = |li: usize, frame: usize, px: Option<Vector2<f64>>, h: Option<f64>| {
+            let (s, e) = (count[li], fill[li]);
+            if let Some(link) = tmp[s..e].iter_mut().flatten().find(|l| l.frame == frame) {
+                if px.is_some() {
+                    link.pixel = px;
+                }
+                if h.is_some() {
+                    link.height = h;
+                }
+                return;
+            }
+            tmp[e] = Some(Link {
+                frame,
+                pixel: px,
+                height: h,
+            });
+            fill[li] += 1;
+        };
+        for (fi, li, px) in &self.obs {
+            put(*li, *fi, Some(*px), None);
+        }
+        for (fi, li, h) in &self.ranges {
+            put(*li, *fi, None, Some(*h));
+        }
+        ws.links.clear();
+        ws.link_start.clear();
+        for l in 0..nl {
+            ws.link_start.push(ws.links.len());
+            let group = &mut tmp[count[l]..fill[l]];
+            group.sort_by_key(|x| x.map_or(usize::MAX, |x| x.frame));
+            ws.links.extend(group.iter().flatten());
+        }
+        ws.link_start.push(ws.links.len());
+    }
+
+    /// Whitened, robustified reprojection residual; with the Jacobians (pose 2x6 | landmark
+    /// 2x3) when `jac`.
+    #[inline]
     fn reproj(
         &self,
         pose: &SE3,
         l: &Vector3<f64>,
         z: &Vector2<f64>,
         jac: bool,
-    ) -> (f64, Vector2<f64>, Option<SMatrix<f64, 2, 9>>) {
+    ) -> (f64, Vector2<f64>, SMatrix<f64, 2, 9>) {
         let w = 1.0 / self.sigma_px;
+        let mut j = SMatrix::<f64, 2, 9>::zeros();
         if !jac {
             let pc = self
                 .extrinsic
@@ -162,269 +358,368 @@ impl<C: Camera> FastProblem<'_, C> {
                 None => Vector2::repeat(self.behind_penalty_px * w),
             };
             let rho = robustify::<2, 9>(self.kernel, &mut e, None);
-            return (rho, e, None);
+            return (rho, e, j);
         }
         match reprojection_jacobians(self.camera, &self.extrinsic, pose, l, z) {
             Some((r, jt, jl)) => {
                 let mut e = r * w;
-                if jac {
-                    let mut j = SMatrix::<f64, 2, 9>::zeros();
-                    j.fixed_view_mut::<2, 6>(0, 0).copy_from(&(jt * w));
-                    j.fixed_view_mut::<2, 3>(0, 6).copy_from(&(jl * w));
-                    let rho = robustify(self.kernel, &mut e, Some(&mut j));
-                    (rho, e, Some(j))
-                } else {
-                    let rho = robustify::<2, 9>(self.kernel, &mut e, None);
-                    (rho, e, None)
-                }
+                j.fixed_view_mut::<2, 6>(0, 0).copy_from(&(jt * w));
+                j.fixed_view_mut::<2, 3>(0, 6).copy_from(&(jl * w));
+                let rho = robustify(self.kernel, &mut e, Some(&mut j));
+                (rho, e, j)
             }
             None => {
                 let mut e = Vector2::repeat(self.behind_penalty_px * w);
                 let rho = robustify::<2, 9>(self.kernel, &mut e, None);
-                (rho, e, jac.then(SMatrix::<f64, 2, 9>::zeros))
+                (rho, e, j)
             }
         }
     }
 
-    fn cost(&self, st: &State) -> Option<f64> {
-        let values = self.frame_values(st);
+    fn imu_eval(
+        &self,
+        st: &State,
+        t: &ImuTerm<'_>,
+        jac: bool,
+    ) -> (SMatrix<f64, 15, 1>, Option<SMatrix<f64, 15, 30>>) {
+        let (i, k) = (t.frame, t.frame + 1);
+        let (r, js) = imu_residual(
+            t.pim,
+            [&st.poses[i], &st.poses[k]],
+            [&st.vels[i], &st.vels[k]],
+            [&st.biases[i], &st.biases[k]],
+            jac,
+        );
+        let e = t.sqrt_info * r;
+        let j = js.map(|js| {
+            let mut j = SMatrix::<f64, 15, 30>::zeros();
+            j.fixed_view_mut::<15, 6>(0, 0).copy_from(&js[0]);
+            j.fixed_view_mut::<15, 3>(0, 6)
+                .copy_from(&js[1].fixed_view::<15, 3>(0, 0));
+            j.fixed_view_mut::<15, 6>(0, 9).copy_from(&js[2]);
+            j.fixed_view_mut::<15, 6>(0, 15).copy_from(&js[3]);
+            j.fixed_view_mut::<15, 3>(0, 21)
+                .copy_from(&js[4].fixed_view::<15, 3>(0, 0));
+            j.fixed_view_mut::<15, 6>(0, 24).copy_from(&js[5]);
+            t.sqrt_info * j
+        });
+        (e, j)
+    }
+
+    /// Total cost `1/2 sum rho` at `st`; None when not finite.
+    fn cost(&self, st: &State, ws: &FastWorkspace) -> Option<f64> {
         let mut c = 0.0;
-        for (f, noise) in &self.frame_factors {
-            let mut r = f.residual(&values);
-            noise.whiten(&mut r);
-            c += r.norm_squared();
+        if !self.frame_factors.is_empty() {
+            let values = self.frame_values(st);
+            for (f, noise) in &self.frame_factors {
+                let mut r = f.residual(&values);
+                noise.whiten(&mut r);
+                c += r.norm_squared();
+            }
         }
-        for (fi, li, z) in &self.obs {
-            c += self.reproj(&st.poses[*fi], &st.landmarks[*li], z, false).0;
+        for t in &self.imu {
+            c += self.imu_eval(st, t, false).0.norm_squared();
         }
-        for (fi, li, h) in &self.ranges {
-            let (r, _, _) =
-                range_height_jacobians(&st.poses[*fi], &st.landmarks[*li], *h, &self.range_offset);
-            c += (r / self.range_sigma).powi(2);
-        }
-        if let Some((centres, sigma)) = &self.landmark_prior {
-            for (l, c0) in st.landmarks.iter().zip(centres) {
-                c += ((l - c0) / *sigma).norm_squared();
+        let prior = self.landmark_prior.as_ref();
+        for (li, l) in st.landmarks.iter().enumerate() {
+            if let Some((centres, sigma)) = prior {
+                c += ((l - centres[li]) / *sigma).norm_squared();
+            }
+            for link in &ws.links[ws.link_start[li]..ws.link_start[li + 1]] {
+                let pose = &st.poses[link.frame];
+                if let Some(z) = &link.pixel {
+                    c += self.reproj(pose, l, z, false).0;
+                }
+                if let Some(h) = link.height {
+                    let (r, _, _) = range_height_jacobians(pose, l, h, &self.range_offset);
+                    c += (r / self.range_sigma).powi(2);
+                }
             }
         }
         let c = 0.5 * c;
         c.is_finite().then_some(c)
     }
 
-    fn linearize(&self, st: &State) -> Linear {
-        let nf = 15 * st.poses.len();
-        let nl = st.landmarks.len();
-        let mut lin = Linear {
-            a: DMatrix::zeros(nf, nf),
-            gf: DVector::zeros(nf),
-            c: vec![Matrix3::zeros(); nl],
-            gl: vec![Vector3::zeros(); nl],
-            b: vec![Vec::new(); nl],
-            cost: 0.0,
-        };
-        let values = self.frame_values(st);
+    /// Linearize at `ws.state`: fills `A`, `g`, `B`, `C`; returns the cost.
+    fn linearize(&self, ws: &mut FastWorkspace) -> f64 {
+        let nf = ws.nf;
+        ws.a.iter_mut().for_each(|v| *v = 0.0);
+        ws.gf.iter_mut().for_each(|v| *v = 0.0);
+        let st = &ws.state;
         let mut cost = 0.0;
-        for (f, noise) in &self.frame_factors {
-            let (mut r, mut js) = f.linearize(&values);
-            noise.whiten(&mut r);
-            cost += r.norm_squared();
-            let offs: Vec<usize> = f
-                .keys()
-                .iter()
-                .map(|k| self.offset_of(*k).expect("frame-only factor"))
-                .collect();
-            for j in js.iter_mut() {
-                noise.whiten_jacobian(j);
-            }
-            for (a, ja) in js.iter().enumerate() {
-                let grad = ja.transpose() * &r;
-                for (i, g) in grad.iter().enumerate() {
-                    lin.gf[offs[a] + i] += g;
+        // frame-only trait factors
+        if !self.frame_factors.is_empty() {
+            let values = self.frame_values(st);
+            for (f, noise) in &self.frame_factors {
+                let (mut r, mut js) = f.linearize(&values);
+                noise.whiten(&mut r);
+                cost += r.norm_squared();
+                for j in js.iter_mut() {
+                    noise.whiten_jacobian(j);
                 }
-                for (b, jb) in js.iter().enumerate() {
-                    let blk = ja.transpose() * jb;
-                    let mut v = lin.a.view_mut((offs[a], offs[b]), (ja.ncols(), jb.ncols()));
-                    v += &blk;
+                let offs: Vec<usize> = f
+                    .keys()
+                    .iter()
+                    .map(|k| self.offset_of(*k).expect("frame-only factor"))
+                    .collect();
+                for (a, ja) in js.iter().enumerate() {
+                    let grad = ja.transpose() * &r;
+                    for (i, g) in grad.iter().enumerate() {
+                        ws.gf[offs[a] + i] += g;
+                    }
+                    for (b, jb) in js.iter().enumerate() {
+                        let blk = ja.transpose() * jb;
+                        for c in 0..jb.ncols() {
+                            for r in 0..ja.ncols() {
+                                let (row, col) = (offs[a] + r, offs[b] + c);
+                                if row >= col {
+                                    ws.a[col * nf + row] += blk[(r, c)];
+                                }
+                            }
+                        }
+                    }
                 }
             }
         }
-        // landmark factors: pose rows of frame f are 15 f .. 15 f + 6
-        let add_obs = |lin: &mut Linear,
-                       fi: usize,
-                       li: usize,
-                       jp: &SMatrix<f64, 6, 6>,
-                       bl: &M6x3,
-                       cl: &Matrix3<f64>,
-                       gp: &V6,
-                       g3: &Vector3<f64>| {
-            let o = 15 * fi;
-            let mut v = lin.a.fixed_view_mut::<6, 6>(o, o);
-            v += jp;
-            for k in 0..6 {
-                lin.gf[o + k] += gp[k];
-            }
-            lin.c[li] += cl;
-            lin.gl[li] += g3;
-            if let Some(e) = lin.b[li].iter_mut().find(|(f, _)| *f == fi) {
-                e.1 += bl;
-            } else {
-                lin.b[li].push((fi, *bl));
-            }
-        };
-        for (fi, li, z) in &self.obs {
-            let (rho, e, j) = self.reproj(&st.poses[*fi], &st.landmarks[*li], z, true);
-            cost += rho;
+        // IMU factors: frames i and i + 1 are contiguous (30 columns)
+        for t in &self.imu {
+            let (e, j) = self.imu_eval(st, t, true);
             let j = j.expect("jacobian");
-            let jp = j.fixed_view::<2, 6>(0, 0).into_owned();
-            let jl = j.fixed_view::<2, 3>(0, 6).into_owned();
-            add_obs(
-                &mut lin,
-                *fi,
-                *li,
-                &(jp.transpose() * jp),
-                &(jp.transpose() * jl),
-                &(jl.transpose() * jl),
-                &(jp.transpose() * e),
-                &(jl.transpose() * e),
-            );
+            cost += e.norm_squared();
+            let h = j.transpose() * j;
+            let g = j.transpose() * e;
+            let o = 15 * t.frame;
+            for c in 0..30 {
+                let col = &mut ws.a[(o + c) * nf + o..(o + c) * nf + o + 30];
+                for r in c..30 {
+                    col[r] += h[(r, c)];
+                }
+            }
+            for (k, v) in g.iter().enumerate() {
+                ws.gf[o + k] += v;
+            }
         }
-        for (fi, li, h) in &self.ranges {
-            let (r, jt, jl) =
-                range_height_jacobians(&st.poses[*fi], &st.landmarks[*li], *h, &self.range_offset);
-            let w = 1.0 / self.range_sigma;
-            let e = r * w;
-            cost += e * e;
-            let jp = V6::from_column_slice(&jt) * w;
-            let jl = Vector3::from_column_slice(&jl) * w;
-            add_obs(
-                &mut lin,
-                *fi,
-                *li,
-                &(jp * jp.transpose()),
-                &(jp * jl.transpose()),
-                &(jl * jl.transpose()),
-                &(jp * e),
-                &(jl * e),
-            );
-        }
-        if let Some((centres, sigma)) = &self.landmark_prior {
-            let w = 1.0 / sigma;
-            for (li, (l, c0)) in st.landmarks.iter().zip(centres).enumerate() {
-                let e = (l - c0) * w;
+        // landmarks
+        let prior = self.landmark_prior.as_ref();
+        for li in 0..st.landmarks.len() {
+            let l = &st.landmarks[li];
+            let mut cl = Matrix3::<f64>::zeros();
+            let mut gl = Vector3::<f64>::zeros();
+            if let Some((centres, sigma)) = prior {
+                let w = 1.0 / sigma;
+                let e = (l - centres[li]) * w;
                 cost += e.norm_squared();
-                lin.c[li] += Matrix3::identity() * (w * w);
-                lin.gl[li] += e * w;
+                cl += Matrix3::identity() * (w * w);
+                gl += e * w;
             }
+            for k in ws.link_start[li]..ws.link_start[li + 1] {
+                let link = ws.links[k];
+                let pose = &st.poses[link.frame];
+                let mut hpp = M6::zeros();
+                let mut b = M6x3::zeros();
+                let mut gp = V6::zeros();
+                if let Some(z) = &link.pixel {
+                    let (rho, e, j) = self.reproj(pose, l, z, true);
+                    cost += rho;
+                    let jp = j.fixed_view::<2, 6>(0, 0);
+                    let jl = j.fixed_view::<2, 3>(0, 6);
+                    hpp += jp.transpose() * jp;
+                    b += jp.transpose() * jl;
+                    cl += jl.transpose() * jl;
+                    gp += jp.transpose() * e;
+                    gl += jl.transpose() * e;
+                }
+                if let Some(h) = link.height {
+                    let (r, jt, jlr) = range_height_jacobians(pose, l, h, &self.range_offset);
+                    let w = 1.0 / self.range_sigma;
+                    let e = r * w;
+                    cost += e * e;
+                    let jp = V6::from_column_slice(&jt) * w;
+                    let jl = Vector3::from_column_slice(&jlr) * w;
+                    hpp += jp * jp.transpose();
+                    b += jp * jl.transpose();
+                    cl += jl * jl.transpose();
+                    gp += jp * e;
+                    gl += jl * e;
+                }
+                let o = 15 * link.frame;
+                add_block(&mut ws.a, nf, o, o, &hpp, 1.0);
+                for (q, v) in gp.iter().enumerate() {
+                    ws.gf[o + q] += v;
+                }
+                ws.b[k] = b;
+            }
+            ws.c[li] = cl;
+            ws.gl[li] = gl;
         }
-        lin.cost = 0.5 * cost;
-        lin
+        0.5 * cost
     }
 
-    /// Gauss-Newton step by the Schur complement; `None` if the system is not positive definite.
-    fn gauss_newton(&self, lin: &Linear) -> Option<(DVector<f64>, Vec<Vector3<f64>>)> {
-        let nf = lin.a.nrows();
-        let mut s = lin.a.clone();
-        let mut rhs = -lin.gf.clone();
-        let mut cinv = Vec::with_capacity(lin.c.len());
-        for (li, blocks) in lin.b.iter().enumerate() {
-            let ci = lin.c[li].try_inverse()?;
-            let t: Vec<(usize, M6x3)> = blocks.iter().map(|(f, b)| (*f, b * ci)).collect();
-            for (a, (fi, ti)) in t.iter().enumerate() {
-                let r = ti * lin.gl[li];
-                for k in 0..6 {
-                    rhs[15 * fi + k] += r[k];
+    /// `S = A - sum B C^-1 B^T` into `ws.s`, the right-hand side into `ws.hf_gn`, `C^-1` into
+    /// `ws.cinv`; false when a landmark block is singular.
+    fn schur(&self, ws: &mut FastWorkspace) -> bool {
+        let nf = ws.nf;
+        ws.s.copy_from_slice(&ws.a);
+        for (r, g) in ws.hf_gn.iter_mut().zip(&ws.gf) {
+            *r = -g;
+        }
+        let mut ok = true;
+        for li in 0..ws.c.len() {
+            let Some(ci) = ws.c[li].try_inverse() else {
+                ok = false;
+                ws.cinv[li] = Matrix3::zeros();
+                continue;
+            };
+            ws.cinv[li] = ci;
+            let (s0, s1) = (ws.link_start[li], ws.link_start[li + 1]);
+            for a in s0..s1 {
+                let fa = ws.links[a].frame;
+                let ta = ws.b[a] * ci;
+                let r = ta * ws.gl[li];
+                for q in 0..6 {
+                    ws.hf_gn[15 * fa + q] += r[q];
                 }
-                for (fk, bk) in &blocks[a..] {
-                    // upper triangle by frame order; the lower one is mirrored below
-                    let (r0, c0, upd) = if fi <= fk {
-                        (15 * fi, 15 * fk, ti * bk.transpose())
-                    } else {
-                        (15 * fk, 15 * fi, bk * ti.transpose())
-                    };
-                    let mut v = s.fixed_view_mut::<6, 6>(r0, c0);
-                    v -= upd;
+                // diagonal block (full 6x6; the Cholesky reads the lower part)
+                add_block(
+                    &mut ws.s,
+                    nf,
+                    15 * fa,
+                    15 * fa,
+                    &(ta * ws.b[a].transpose()),
+                    -1.0,
+                );
+                for b in a + 1..s1 {
+                    let fb = ws.links[b].frame;
+                    // links are ordered by frame: fb > fa, the block (fb, fa) is in the lower part
+                    add_block(
+                        &mut ws.s,
+                        nf,
+                        15 * fb,
+                        15 * fa,
+                        &(ws.b[b] * ta.transpose()),
+                        -1.0,
+                    );
                 }
             }
-            cinv.push(ci);
         }
-        // mirror the upper triangle of the pose-pose blocks (the frame-only part of A is
-        // symmetric already; the Schur updates were applied to the upper blocks only)
-        let sm = faer::Mat::<f64>::from_fn(nf, nf, |i, j| {
-            let lower_pose = i / 15 != j / 15 && i % 15 < 6 && j % 15 < 6 && i > j;
-            if lower_pose { s[(j, i)] } else { s[(i, j)] }
-        });
-        let llt = sm.llt(faer::Side::Lower).ok()?;
-        let rb = faer::Mat::<f64>::from_fn(nf, 1, |i, _| rhs[i]);
-        let x = llt.solve(&rb);
-        let hf = DVector::from_fn(nf, |i, _| x[(i, 0)]);
-        if !hf.iter().all(|v| v.is_finite()) {
-            return None;
-        }
-        let hl = lin
-            .b
-            .iter()
-            .enumerate()
-            .map(|(li, blocks)| {
-                let mut r = -lin.gl[li];
-                for (f, b) in blocks {
-                    let hp = V6::from_fn(|k, _| hf[15 * f + k]);
-                    r -= b.transpose() * hp;
-                }
-                cinv[li] * r
-            })
-            .collect();
-        Some((hf, hl))
+        ok
     }
 
-    /// `x^T H y` for vectors split into frame and landmark parts.
-    fn quad(
-        &self,
-        lin: &Linear,
-        xf: &DVector<f64>,
-        xl: &[Vector3<f64>],
-        yf: &DVector<f64>,
-        yl: &[Vector3<f64>],
-    ) -> f64 {
-        let mut q = xf.dot(&(&lin.a * yf));
-        for (li, blocks) in lin.b.iter().enumerate() {
-            q += xl[li].dot(&(lin.c[li] * yl[li]));
-            for (f, b) in blocks {
-                let xp = V6::from_fn(|k, _| xf[15 * f + k]);
-                let yp = V6::from_fn(|k, _| yf[15 * f + k]);
-                q += xp.dot(&(b * yl[li])) + yp.dot(&(b * xl[li]));
+    /// Cholesky of `S` and the Gauss-Newton step into `ws.hf_gn`, `ws.hl_gn`; false when `S` is
+    /// not positive definite.
+    fn factorize_and_solve(&self, ws: &mut FastWorkspace) -> bool {
+        let nf = ws.nf;
+        let req = llt::factor::cholesky_in_place_scratch::<f64>(nf, Par::Seq, Default::default());
+        let mut mem = MemBuffer::new(req);
+        let stack = MemStack::new(&mut mem);
+        let s = MatMut::from_column_major_slice_mut(&mut ws.s, nf, nf);
+        if llt::factor::cholesky_in_place(
+            s,
+            Default::default(),
+            Par::Seq,
+            stack,
+            Default::default(),
+        )
+        .is_err()
+        {
+            return false;
+        }
+        let l = MatRef::from_column_major_slice(&ws.s, nf, nf);
+        let rhs = MatMut::from_column_major_slice_mut(&mut ws.hf_gn, nf, 1);
+        llt::solve::solve_in_place_with_conj(l, Conj::No, rhs, Par::Seq, stack);
+        if !ws.hf_gn.iter().all(|v| v.is_finite()) {
+            return false;
+        }
+        for li in 0..ws.c.len() {
+            let mut r = -ws.gl[li];
+            for k in ws.link_start[li]..ws.link_start[li + 1] {
+                r -= ws.b[k].transpose() * pose_part(&ws.hf_gn, ws.links[k].frame);
+            }
+            ws.hl_gn[li] = ws.cinv[li] * r;
+        }
+        true
+    }
+
+    /// `x^T H x` for a vector split into frame and landmark parts.
+    fn quad(&self, ws: &mut FastWorkspace, xf: &[f64], xl: &[Vector3<f64>]) -> f64 {
+        let mut tmp = std::mem::take(&mut ws.tmp);
+        sym_lower_mul(&ws.a, ws.nf, xf, &mut tmp);
+        let mut q = dot(xf, &tmp);
+        ws.tmp = tmp;
+        for (li, x) in xl.iter().enumerate() {
+            q += x.dot(&(ws.c[li] * x));
+            for k in ws.link_start[li]..ws.link_start[li + 1] {
+                q += 2.0 * pose_part(xf, ws.links[k].frame).dot(&(ws.b[k] * x));
             }
         }
         q
     }
 
-    fn retract(&self, st: &State, hf: &DVector<f64>, hl: &[Vector3<f64>]) -> State {
-        State {
-            poses: st
-                .poses
+    fn retract(st: &State, hf: &[f64], hl: &[Vector3<f64>], out: &mut State) {
+        out.poses.clear();
+        out.poses.extend(
+            st.poses
                 .iter()
                 .enumerate()
-                .map(|(f, p)| p.retract(hf.rows(15 * f, 6).as_slice()))
-                .collect(),
-            vels: st
-                .vels
+                .map(|(f, p)| p.retract(&hf[15 * f..15 * f + 6])),
+        );
+        out.vels.clear();
+        out.vels.extend(
+            st.vels
                 .iter()
                 .enumerate()
-                .map(|(f, v)| v + Vector3::from_fn(|k, _| hf[15 * f + 6 + k]))
-                .collect(),
-            biases: st
-                .biases
+                .map(|(f, v)| v + Vector3::from_column_slice(&hf[15 * f + 6..15 * f + 9])),
+        );
+        out.biases.clear();
+        out.biases.extend(
+            st.biases
                 .iter()
                 .enumerate()
-                .map(|(f, b)| b + VectorN::<6>::from_fn(|k, _| hf[15 * f + 9 + k]))
-                .collect(),
-            landmarks: st.landmarks.iter().zip(hl).map(|(l, d)| l + d).collect(),
+                .map(|(f, b)| b + VectorN::<6>::from_column_slice(&hf[15 * f + 9..15 * f + 15])),
+        );
+        out.landmarks.clear();
+        out.landmarks
+            .extend(st.landmarks.iter().zip(hl).map(|(l, d)| l + d));
+    }
+
+    fn prepare(&self, ws: &mut FastWorkspace) {
+        let nf = 15 * self.poses.len();
+        let nl = self.landmarks.len();
+        ws.nf = nf;
+        ws.a.resize(nf * nf, 0.0);
+        ws.s.resize(nf * nf, 0.0);
+        for v in [
+            &mut ws.gf,
+            &mut ws.hf_gn,
+            &mut ws.hf,
+            &mut ws.sdf,
+            &mut ws.tmp,
+        ] {
+            v.resize(nf, 0.0);
         }
+        ws.c.resize(nl, Matrix3::zeros());
+        ws.cinv.resize(nl, Matrix3::zeros());
+        for v in [&mut ws.gl, &mut ws.hl_gn, &mut ws.hl, &mut ws.sdl] {
+            v.resize(nl, Vector3::zeros());
+        }
+        self.build_links(ws);
+        ws.b.resize(ws.links.len(), M6x3::zeros());
+        let st = &mut ws.state;
+        st.poses.clear();
+        st.poses.extend_from_slice(&self.poses);
+        st.vels.clear();
+        st.vels.extend_from_slice(&self.vels);
+        st.biases.clear();
+        st.biases.extend_from_slice(&self.biases);
+        st.landmarks.clear();
+        st.landmarks.extend_from_slice(&self.landmarks);
     }
 
     /// Run the dogleg; returns the optimized poses, velocities, biases, landmarks.
     #[allow(clippy::type_complexity)]
     pub fn solve(
         self,
+        ws: &mut FastWorkspace,
     ) -> (
         Vec<SE3>,
         Vec<Vector3<f64>>,
@@ -433,100 +728,182 @@ impl<C: Camera> FastProblem<'_, C> {
         FastSummary,
     ) {
         let t0 = Instant::now();
-        let mut st = State {
-            poses: self.poses.clone(),
-            vels: self.vels.clone(),
-            biases: self.biases.clone(),
-            landmarks: self.landmarks.clone(),
+        self.prepare(ws);
+        let mut sum = FastSummary {
+            reduced_dim: ws.nf,
+            ..Default::default()
         };
-        let mut sum = FastSummary::default();
         let tl = Instant::now();
-        let mut lin = self.linearize(&st);
+        let mut cost = self.linearize(ws);
         sum.time_linearize += tl.elapsed();
-        sum.initial_cost = lin.cost;
+        sum.initial_cost = cost;
         let mut radius = self.initial_trust_radius;
-        let mut gn: Option<(DVector<f64>, Vec<Vector3<f64>>)> = None;
+        // Gauss-Newton step of the current linearization: None = not computed yet
+        let mut gn: Option<bool> = None;
         while sum.iterations < self.max_iterations {
-            sum.iterations += 1;
-            let ts = Instant::now();
-            if gn.is_none() {
-                gn = self.gauss_newton(&lin);
-            }
-            let gg = lin.gf.norm_squared() + lin.gl.iter().map(|g| g.norm_squared()).sum::<f64>();
-            if gg == 0.0 {
-                sum.time_linear_solve += ts.elapsed();
+            let gmax = ws
+                .gf
+                .iter()
+                .map(|v| v.abs())
+                .chain(ws.gl.iter().map(|v| v.amax()))
+                .fold(0.0f64, f64::max);
+            if gmax <= GRADIENT_TOLERANCE {
                 break;
             }
-            let ghg = self.quad(&lin, &lin.gf, &lin.gl, &lin.gf, &lin.gl);
+            sum.iterations += 1;
+            if gn.is_none() {
+                let ts = Instant::now();
+                let ok = self.schur(ws);
+                sum.time_schur += ts.elapsed();
+                let tf = Instant::now();
+                gn = Some(ok && self.factorize_and_solve(ws));
+                sum.time_factorize += tf.elapsed();
+            }
+            let td = Instant::now();
+            // Cauchy point
+            let gg = dot(&ws.gf, &ws.gf) + dot3(&ws.gl, &ws.gl);
+            let (gf, gl) = (std::mem::take(&mut ws.gf), std::mem::take(&mut ws.gl));
+            let ghg = self.quad(ws, &gf, &gl);
             let alpha = if ghg > 0.0 {
                 gg / ghg
             } else {
                 radius / gg.sqrt()
             };
-            let sd_f = -&lin.gf * alpha;
-            let sd_l: Vec<Vector3<f64>> = lin.gl.iter().map(|g| -g * alpha).collect();
-            let sd_norm = alpha * gg.sqrt();
-            let norm = |f: &DVector<f64>, l: &[Vector3<f64>]| {
-                (f.norm_squared() + l.iter().map(|v| v.norm_squared()).sum::<f64>()).sqrt()
-            };
-            let (hf, hl) = match &gn {
-                Some((f, l)) if norm(f, l) <= radius => (f.clone(), l.clone()),
-                _ if sd_norm >= radius => {
-                    let k = radius / sd_norm;
-                    (&sd_f * k, sd_l.iter().map(|v| v * k).collect())
-                }
-                Some((f, l)) => {
-                    let yf = f - &sd_f;
-                    let yl: Vec<Vector3<f64>> = l.iter().zip(&sd_l).map(|(a, b)| a - b).collect();
-                    let a = yf.norm_squared() + yl.iter().map(|v| v.norm_squared()).sum::<f64>();
-                    let b = 2.0
-                        * (sd_f.dot(&yf)
-                            + sd_l.iter().zip(&yl).map(|(x, y)| x.dot(y)).sum::<f64>());
-                    let c = sd_norm * sd_norm - radius * radius;
-                    let beta = (-b + (b * b - 4.0 * a * c).max(0.0).sqrt()) / (2.0 * a);
-                    (
-                        &sd_f + yf * beta,
-                        sd_l.iter().zip(&yl).map(|(x, y)| x + y * beta).collect(),
-                    )
-                }
-                None => {
-                    let k = (radius / sd_norm).min(1.0);
-                    (&sd_f * k, sd_l.iter().map(|v| v * k).collect())
-                }
-            };
-            let step = norm(&hf, &hl);
-            let gh = lin.gf.dot(&hf) + lin.gl.iter().zip(&hl).map(|(g, h)| g.dot(h)).sum::<f64>();
-            let pred = -(gh + 0.5 * self.quad(&lin, &hf, &hl, &hf, &hl));
-            sum.time_linear_solve += ts.elapsed();
-            let tl = Instant::now();
-            let trial = self.retract(&st, &hf, &hl);
-            let new_cost = self.cost(&trial);
-            let rho = match new_cost {
-                Some(c) if pred > 0.0 => (lin.cost - c) / pred,
-                _ => -1.0,
-            };
-            if rho > 0.75 {
-                radius = radius.max(3.0 * step);
-            } else if rho < 0.25 {
-                radius *= 0.5;
+            for (s, g) in ws.sdf.iter_mut().zip(&gf) {
+                *s = -alpha * g;
             }
-            if rho > 1e-3 {
-                st = trial;
-                sum.accepted_steps += 1;
-                gn = None;
-                if sum.iterations < self.max_iterations {
-                    lin = self.linearize(&st);
-                } else {
-                    lin.cost = new_cost.expect("accepted");
-                }
+            for (s, g) in ws.sdl.iter_mut().zip(&gl) {
+                *s = -alpha * g;
             }
-            sum.time_linearize += tl.elapsed();
-            if radius < 1e-32 {
+            let sd_norm = (dot(&ws.sdf, &ws.sdf) + dot3(&ws.sdl, &ws.sdl)).sqrt();
+            let gn_ok = gn == Some(true);
+            let gn_norm = if gn_ok {
+                (dot(&ws.hf_gn, &ws.hf_gn) + dot3(&ws.hl_gn, &ws.hl_gn)).sqrt()
+            } else {
+                f64::INFINITY
+            };
+            if gn_ok && gn_norm <= radius {
+                ws.hf.copy_from_slice(&ws.hf_gn);
+                ws.hl.copy_from_slice(&ws.hl_gn);
+            } else if sd_norm >= radius {
+                let k = radius / sd_norm;
+                for (h, s) in ws.hf.iter_mut().zip(&ws.sdf) {
+                    *h = k * s;
+                }
+                for (h, s) in ws.hl.iter_mut().zip(&ws.sdl) {
+                    *h = k * s;
+                }
+            } else if gn_ok {
+                // sd + beta (gn - sd), |.| = radius
+                let mut a = 0.0;
+                let mut b = 0.0;
+                for (x, y) in ws.hf_gn.iter().zip(&ws.sdf) {
+                    a += (x - y) * (x - y);
+                    b += y * (x - y);
+                }
+                for (x, y) in ws.hl_gn.iter().zip(&ws.sdl) {
+                    a += (x - y).norm_squared();
+                    b += y.dot(&(x - y));
+                }
+                b *= 2.0;
+                let c = sd_norm * sd_norm - radius * radius;
+                let beta = (-b + (b * b - 4.0 * a * c).max(0.0).sqrt()) / (2.0 * a);
+                for ((h, x), y) in ws.hf.iter_mut().zip(&ws.sdf).zip(&ws.hf_gn) {
+                    *h = x + beta * (y - x);
+                }
+                for ((h, x), y) in ws.hl.iter_mut().zip(&ws.sdl).zip(&ws.hl_gn) {
+                    *h = x + beta * (y - x);
+                }
+            } else {
+                ws.hf.copy_from_slice(&ws.sdf);
+                ws.hl.copy_from_slice(&ws.sdl);
+            }
+            let step = (dot(&ws.hf, &ws.hf) + dot3(&ws.hl, &ws.hl)).sqrt();
+            if step <= STEP_TOLERANCE {
+                ws.gf = gf;
+                ws.gl = gl;
+                sum.time_dogleg += td.elapsed();
                 break;
             }
+            let (hf, hl) = (std::mem::take(&mut ws.hf), std::mem::take(&mut ws.hl));
+            let model_decrease = -(dot(&gf, &hf) + dot3(&gl, &hl) + 0.5 * self.quad(ws, &hf, &hl));
+            ws.gf = gf;
+            ws.gl = gl;
+            sum.time_dogleg += td.elapsed();
+            let tc = Instant::now();
+            let mut trial = std::mem::take(&mut ws.trial);
+            Self::retract(&ws.state, &hf, &hl, &mut trial);
+            ws.hf = hf;
+            ws.hl = hl;
+            let new_cost = self.cost(&trial, ws);
+            sum.time_cost += tc.elapsed();
+            let ratio = new_cost.map_or(f64::NEG_INFINITY, |nc| (cost - nc) / model_decrease);
+            let accept = new_cost.is_some() && model_decrease > 0.0 && ratio > 1e-3;
+            if ratio > 0.75 {
+                radius = radius.max(3.0 * step);
+            } else if ratio < 0.25 {
+                radius *= 0.5;
+            }
+            if !accept {
+                ws.trial = trial;
+                if radius < 1e-32 {
+                    break;
+                }
+                continue;
+            }
+            let nc = new_cost.expect("accepted");
+            sum.accepted_steps += 1;
+            std::mem::swap(&mut ws.state, &mut trial);
+            ws.trial = trial;
+            let old = cost;
+            cost = nc;
+            gn = None;
+            if (old - nc).abs() <= FUNCTION_TOLERANCE * old {
+                break;
+            }
+            if sum.iterations < self.max_iterations {
+                let tl = Instant::now();
+                cost = self.linearize(ws);
+                sum.time_linearize += tl.elapsed();
+            }
         }
-        sum.final_cost = lin.cost;
+        sum.final_cost = cost;
         sum.time_total = t0.elapsed();
-        (st.poses, st.vels, st.biases, st.landmarks, sum)
+        let st = &ws.state;
+        (
+            st.poses.clone(),
+            st.vels.clone(),
+            st.biases.clone(),
+            st.landmarks.clone(),
+            sum,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn symmetric_lower_product_matches_dense() {
+        let n = 7;
+        let full = nalgebra::DMatrix::<f64>::from_fn(n, n, |i, j| {
+            let (a, b) = (i.max(j) as f64, i.min(j) as f64);
+            1.0 / (1.0 + a + 2.0 * b) + if i == j { 2.0 } else { 0.0 }
+        });
+        // lower triangle only, garbage above
+        let mut m = vec![0.0; n * n];
+        for c in 0..n {
+            for r in 0..n {
+                m[c * n + r] = if r >= c { full[(r, c)] } else { 1e9 };
+            }
+        }
+        let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
+        let mut y = vec![0.0; n];
+        sym_lower_mul(&m, n, &x, &mut y);
+        let want = &full * nalgebra::DVector::from_column_slice(&x);
+        for i in 0..n {
+            assert!((y[i] - want[i]).abs() < 1e-12);
+        }
     }
 }

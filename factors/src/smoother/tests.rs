@@ -179,16 +179,16 @@ fn bad_input_is_an_error() {
     assert!(e.to_string().contains("sigma_px"), "{e}");
 }
 
-#[test]
-fn fast_backend_matches_generic_solver() {
-    // Every update starts from the same window (the generic run's), so the two backends see the
-    // same problem: the initial costs must agree to rounding, the results closely (the dogleg
-    // bookkeeping of rejected steps may differ).
-    let data = scenario(1.0);
+/// Run the generic backend over `duration_s` of the scenario and, at every update, the fast
+/// backend from the same window; returns the worst state difference (max abs over poses,
+/// velocities, biases, landmarks) and the worst relative final-cost difference. With `exact`,
+/// the initial costs, iteration counts and accepted steps must agree.
+fn compare_backends(cfg: SmootherConfig, duration_s: f64, exact: bool) -> (f64, f64) {
+    let data = scenario(duration_s);
     let info = reference_frame_camera();
     let camera = Arc::new(AnyCamera::from_info(&info).unwrap());
     let ext = Extrinsic::from_info(&info).unwrap();
-    let mut cfg = SmootherConfig::default();
+    let mut cfg = cfg;
     cfg.solver.backend = Backend::Generic;
     let mut generic = Smoother::new(
         cfg,
@@ -199,8 +199,9 @@ fn fast_backend_matches_generic_solver() {
     )
     .unwrap();
     let mut init = ground_plane_initializer(camera.clone(), ext);
-    let (mut worst_p, mut worst_cost) = (0.0f64, 0.0f64);
-    for f in &data.frames {
+    let (mut worst_x, mut worst_cost) = (0.0f64, 0.0f64);
+    let rel = |x: f64, y: f64| (x - y).abs() / (1.0 + y.abs());
+    for (k, f) in data.frames.iter().enumerate() {
         let input = FrameInput {
             t_ns: f.t_ns,
             imu: &f.imu,
@@ -213,21 +214,67 @@ fn fast_backend_matches_generic_solver() {
         let a = fast.add_frame(&input, &mut init).unwrap();
         let b = generic.add_frame(&input, &mut init).unwrap();
         let (sa, sb) = (a.summary.unwrap(), b.summary.unwrap());
+        assert!(a.fast_summary.is_some() && b.fast_summary.is_none());
+        assert_eq!(a.reprojection_factors, b.reprojection_factors);
         assert!(
-            (sa.initial_cost - sb.initial_cost).abs() <= 1e-9 * (1.0 + sb.initial_cost),
-            "initial costs {} {}",
+            rel(sa.initial_cost, sb.initial_cost) <= 1e-12,
+            "frame {k}: initial costs {} {}",
             sa.initial_cost,
             sb.initial_cost
         );
-        assert_eq!(a.reprojection_factors, b.reprojection_factors);
-        worst_p = worst_p.max((a.state.p_BinW - b.state.p_BinW).norm());
-        worst_cost = worst_cost.max((sa.final_cost - sb.final_cost).abs() / (1.0 + sb.final_cost));
+        if exact {
+            assert_eq!(
+                (sa.iterations, sa.accepted_steps),
+                (sb.iterations, sb.accepted_steps),
+                "frame {k}"
+            );
+        }
+        worst_cost = worst_cost.max(rel(sa.final_cost, sb.final_cost));
+        for ((_, x, bx, _), (_, y, by, _)) in
+            fast.window_states().iter().zip(generic.window_states())
+        {
+            worst_x = worst_x
+                .max((x.p_BinW - y.p_BinW).amax())
+                .max((x.v_BinW - y.v_BinW).amax())
+                .max((x.R_WB - y.R_WB).amax())
+                .max((bx.to_vector() - by.to_vector()).amax());
+        }
+        for ((ia, pa), (ib, pb)) in sorted(fast.landmarks())
+            .iter()
+            .zip(sorted(generic.landmarks()))
+        {
+            assert_eq!(*ia, ib);
+            worst_x = worst_x.max((pa - pb).amax());
+        }
     }
-    eprintln!(
-        "fast vs generic backend: worst position difference {worst_p:.3e} m, worst relative final-cost difference {worst_cost:.3e}"
-    );
-    assert!(
-        worst_p < 1e-3 && worst_cost < 1e-2,
-        "{worst_p} {worst_cost}"
-    );
+    (worst_x, worst_cost)
+}
+
+fn sorted<'a>(
+    it: impl Iterator<Item = (u64, &'a nalgebra::Vector3<f64>)>,
+) -> Vec<(u64, nalgebra::Vector3<f64>)> {
+    let mut v: Vec<_> = it.map(|(i, p)| (i, *p)).collect();
+    v.sort_by_key(|x| x.0);
+    v
+}
+
+#[test]
+fn fast_backend_matches_generic_solver_to_rounding() {
+    // Without a robust kernel the two backends solve the same problem with the same dogleg
+    // decisions: every update (3 iterations, from the same window) gives the same steps, so the
+    // same states to rounding.
+    let mut cfg = SmootherConfig::default();
+    cfg.reprojection.kernel = Kernel::None;
+    let (dx, dc) = compare_backends(cfg, 1.0, true);
+    eprintln!("fast vs generic, no kernel: worst state difference {dx:.2e}, final cost {dc:.2e}");
+    assert!(dx < 1e-9 && dc < 1e-12, "{dx} {dc}");
+}
+
+#[test]
+fn fast_backend_close_to_generic_solver_with_huber() {
+    // With the default Huber kernel the backends differ only for residuals beyond the kernel's
+    // scale (see `fast::robustify`): the results stay close.
+    let (dx, dc) = compare_backends(SmootherConfig::default(), 1.0, false);
+    eprintln!("fast vs generic, Huber: worst state difference {dx:.2e}, final cost {dc:.2e}");
+    assert!(dx < 1e-2 && dc < 1e-2, "{dx} {dc}");
 }

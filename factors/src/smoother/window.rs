@@ -13,7 +13,7 @@ use ftq_solver::{
 use nalgebra::{Vector2, Vector3};
 
 use super::config::*;
-use super::fast::FastProblem;
+use super::fast::{FastProblem, FastSummary, FastWorkspace, ImuTerm};
 use super::marginal::{LinearPrior, MarginalizationError, marginalize};
 use crate::imu::factor::{ImuFactor, ImuInterval, ImuSegment, needs_reintegration};
 use crate::imu::{ImuBias, NavState, PreintError};
@@ -63,6 +63,8 @@ pub struct FrameEstimate {
     pub range_factors: usize,
     /// The solver's report (None for the very first frame when nothing was optimized).
     pub summary: Option<Summary>,
+    /// The fast backend's report with its time breakdown (None with the generic backend).
+    pub fast_summary: Option<FastSummary>,
     /// Wall time of this update: IMU, keyframe decision, landmark init and window maintenance
     /// (`prepare`); problem construction and optimization (`solve`, which includes
     /// `summary.time_total`); culling (`post`).
@@ -150,6 +152,8 @@ pub struct Smoother<C: Camera + 'static> {
     anchor: Option<(u64, Vector3<f64>, f64)>,
     prior: Option<LinearPrior>,
     last_imu: Option<ImuSample>,
+    /// Buffers of the fast backend, kept across updates.
+    workspace: FastWorkspace,
 }
 
 impl<C: Camera + 'static> Smoother<C> {
@@ -220,6 +224,7 @@ impl<C: Camera + 'static> Smoother<C> {
             anchor: None,
             prior: None,
             last_imu: None,
+            workspace: FastWorkspace::default(),
         })
     }
 
@@ -353,7 +358,7 @@ impl<C: Camera + 'static> Smoother<C> {
         }
         // 5. Solve.
         let t_solve = std::time::Instant::now();
-        let (summary, counts) = self.solve()?;
+        let (summary, fast_summary, counts) = self.solve()?;
         let t_post = std::time::Instant::now();
         self.cull();
         let newest = self.frames.back().expect("frame just added");
@@ -367,6 +372,7 @@ impl<C: Camera + 'static> Smoother<C> {
             reprojection_factors: counts.1,
             range_factors: counts.2,
             summary,
+            fast_summary,
             time_prepare: t_solve - t_start,
             time_solve: t_post - t_solve,
             time_post: t_post.elapsed(),
@@ -616,31 +622,15 @@ impl<C: Camera + 'static> Smoother<C> {
         self.landmarks.retain(|id, _| seen.contains(id));
     }
 
-    /// Build the window problem and solve it; returns the summary and
+    /// Build the window problem and solve it; returns the summaries and
     /// (landmarks, reprojection factors, range factors).
-    fn solve(&mut self) -> Result<(Option<Summary>, Counts), SmootherError> {
-        let cfg = self.config.clone();
-        // frame-only factors: priors on the oldest frame, the IMU chain, attitude priors
+    #[allow(clippy::type_complexity)]
+    fn solve(&mut self) -> Result<(Option<Summary>, Option<FastSummary>, Counts), SmootherError> {
+        let cfg = &self.config;
+        // frame-only factors: priors on the oldest frame, attitude priors (the IMU chain is
+        // added below, as fixed-size terms for the fast backend or as factors for the generic one)
         let mut frame_factors: Vec<NoisyFactor> = Vec::new();
         self.push_state_priors(&self.frames[0], &mut frame_factors);
-        for w in 0..self.frames.len().saturating_sub(1) {
-            let (a, b) = (&self.frames[w], &self.frames[w + 1]);
-            if let Some(seg) = &a.to_next {
-                let pim = seg.preintegrated();
-                frame_factors.push((
-                    Box::new(ImuFactor::new(
-                        kx(a.id),
-                        kv(a.id),
-                        kb(a.id),
-                        kx(b.id),
-                        kv(b.id),
-                        kb(b.id),
-                        Arc::new(pim.clone()),
-                    )),
-                    ImuFactor::noise_model(pim)?,
-                ));
-            }
-        }
         if cfg.attitude_prior.enabled {
             for f in &self.frames {
                 if let Some((roll, pitch)) = f.roll_pitch {
@@ -699,7 +689,17 @@ impl<C: Camera + 'static> Smoother<C> {
             && cfg.solver.optimizer == Optimizer::Dogleg
             && cfg.solver.linear_solver == LinearSolver::Schur
             && !hold_pose;
-        let (poses, vels, biases, lms, summary) = if fast {
+        let (poses, vels, biases, lms, summary, fast_summary) = if fast {
+            let mut imu = Vec::with_capacity(self.frames.len());
+            for (w, a) in self.frames.iter().enumerate().take(self.frames.len() - 1) {
+                if let Some(seg) = &a.to_next {
+                    imu.push(ImuTerm {
+                        frame: w,
+                        pim: seg.preintegrated(),
+                        sqrt_info: seg.sqrt_information()?,
+                    });
+                }
+            }
             let problem = FastProblem {
                 frame_keys: self
                     .frames
@@ -714,6 +714,7 @@ impl<C: Camera + 'static> Smoother<C> {
                 vels: self.frames.iter().map(|f| f.state.v_BinW).collect(),
                 biases: self.frames.iter().map(|f| f.bias.to_vector()).collect(),
                 frame_factors,
+                imu,
                 landmarks: ids.iter().map(|id| self.landmarks[id].p).collect(),
                 landmark_prior: (cfg.landmarks.prior_sigma_m > 0.0).then(|| {
                     (
@@ -733,22 +734,40 @@ impl<C: Camera + 'static> Smoother<C> {
                 max_iterations: cfg.solver.max_iterations,
                 initial_trust_radius: cfg.solver.initial_trust_radius,
             };
-            let (p, v, b, l, s) = problem.solve();
+            let (p, v, b, l, s) = problem.solve(&mut self.workspace);
             let summary = Summary {
                 initial_cost: s.initial_cost,
                 final_cost: s.final_cost,
                 iterations: s.iterations,
                 accepted_steps: s.accepted_steps,
                 termination: Termination::MaxIterations,
-                time_linearize: s.time_linearize,
-                time_linear_solve: s.time_linear_solve,
+                time_linearize: s.time_linearize + s.time_cost,
+                time_linear_solve: s.time_schur + s.time_factorize + s.time_dogleg,
                 time_total: s.time_total,
                 num_variables: self.frames.len() * 3 + ids.len(),
                 num_parameters: self.frames.len() * 15 + ids.len() * 3,
                 num_residuals: counts.1 * 2 + counts.2,
             };
-            (p, v, b, l, summary)
+            (p, v, b, l, summary, Some(s))
         } else {
+            for w in 0..self.frames.len().saturating_sub(1) {
+                let (a, b) = (&self.frames[w], &self.frames[w + 1]);
+                if let Some(seg) = &a.to_next {
+                    let pim = seg.preintegrated();
+                    frame_factors.push((
+                        Box::new(ImuFactor::new(
+                            kx(a.id),
+                            kv(a.id),
+                            kb(a.id),
+                            kx(b.id),
+                            kv(b.id),
+                            kb(b.id),
+                            Arc::new(pim.clone()),
+                        )),
+                        ImuFactor::noise_model(pim)?,
+                    ));
+                }
+            }
             let mut graph = FactorGraph::new();
             let mut values = Values::new();
             for f in &self.frames {
@@ -823,6 +842,7 @@ impl<C: Camera + 'static> Smoother<C> {
                     .map(|id| *values.get(kl(*id)).expect("landmark"))
                     .collect(),
                 summary,
+                None,
             )
         };
         for (k, f) in self.frames.iter_mut().enumerate() {
@@ -834,7 +854,7 @@ impl<C: Camera + 'static> Smoother<C> {
         for (id, p) in ids.iter().zip(lms) {
             self.landmarks.get_mut(id).expect("landmark").p = p;
         }
-        Ok((Some(summary), counts))
+        Ok((Some(summary), fast_summary, counts))
     }
 
     /// Remove observations that are behind the camera or far off after the solve.
