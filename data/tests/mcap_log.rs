@@ -153,6 +153,62 @@ fn truncated_at_many_cut_points_reads_a_prefix() {
     assert_eq!(last.streams.imu.len(), full.imu.len());
 }
 
+/// Cuts at and around every record boundary of the file (in the record header, right after it,
+/// one byte before the next record), for every compression: each gives a clean prefix, chunks
+/// before the cut are all kept, and nothing after the cut is invented.
+#[test]
+fn truncated_at_every_record_boundary_keeps_every_complete_chunk() {
+    let s = synth::streams(&SynthSpec {
+        duration_s: 0.4,
+        ..Default::default()
+    });
+    for compression in [
+        LogCompression::Lz4,
+        LogCompression::Zstd,
+        LogCompression::None,
+    ] {
+        let opts = LogOptions {
+            compression,
+            chunk_size: 8 << 10,
+            flush_every_ns: 40_000_000,
+            ..Default::default()
+        };
+        let bytes = write_mem(&s, opts);
+        let full = read_mcap_bytes(&bytes, &ReadOptions::default()).unwrap();
+        // Top-level records: (start, end, opcode), up to the footer.
+        let mut recs = Vec::new();
+        let mut pos = 8;
+        while pos + 9 <= bytes.len() {
+            let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().unwrap()) as usize;
+            recs.push((pos, pos + 9 + len, bytes[pos]));
+            if bytes[pos] == 0x02 {
+                break;
+            }
+            pos += 9 + len;
+        }
+        assert!(recs.iter().filter(|r| r.2 == 0x06).count() > 10);
+        for &(start, end, _) in &recs {
+            let chunks_before = recs.iter().filter(|r| r.2 == 0x06 && r.1 <= start).count();
+            for cut in [start, start + 1, start + 8, start + 9, start + 10, end - 1] {
+                let cut = cut.min(end - 1).max(start);
+                let log = read_mcap_bytes(&bytes[..cut], &ReadOptions::default())
+                    .unwrap_or_else(|e| panic!("{compression:?} cut at {cut}: {e}"));
+                assert!(
+                    matches!(log.report.end, LogEnd::Truncated { at_byte, .. } if at_byte as usize == start),
+                    "{compression:?} cut at {cut}: {:?}",
+                    log.report.end
+                );
+                assert!(log.report.issues.is_empty(), "{:?}", log.report.issues);
+                assert_eq!(log.report.chunks as usize, chunks_before, "cut at {cut}");
+                let st = &log.streams;
+                is_prefix(&st.imu, &full.streams.imu, "imu");
+                is_prefix(&st.events, &full.streams.events, "events");
+                is_prefix(&st.images, &full.streams.images, "images");
+            }
+        }
+    }
+}
+
 #[test]
 fn killed_writer_keeps_what_was_flushed() {
     let dir = std::env::temp_dir().join(format!("ftq_data_killed_{}", std::process::id()));
