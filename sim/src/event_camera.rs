@@ -126,16 +126,7 @@ pub struct EventCameraParams {
     pub tile_px: usize,
 }
 
-/// How the sample instants of a packet are chosen (see the module docs).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Sampling {
-    /// Each tile gets the samples its own image motion needs.
-    #[default]
-    Adaptive,
-    /// Every pixel gets the samples the fastest probe needs (the reference schedule).
-    Uniform,
-}
+pub use crate::render::Sampling;
 
 impl Default for EventCameraParams {
     fn default() -> Self {

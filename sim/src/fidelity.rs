@@ -113,6 +113,7 @@ pub fn blur_check(omega: f64, exposure_s: f64, radius_m: f64) -> Result<BlurChec
     let measured = radius_m * (12.0 * (var_blur - var_static).max(0.0)).sqrt();
     let stats = crate::frame_camera::FrameStats {
         blur_samples: samples,
+        mean_samples: 0.0,
         motion_px: motion,
         mean_dn: 0.0,
     };

@@ -4,11 +4,20 @@
 //!
 //! Frame `k` is triggered at `t_k = k / rate`; its exposure is the window `[t_k - T, t_k]` and the
 //! image is stamped at mid-exposure `t_k - T/2` (it is delivered at `t_k`). The reflectance seen by
-//! each pixel is averaged over `N` instants spread uniformly over the window (motion blur by
-//! temporal supersampling), with `N = ceil(D * samples_per_px)` where `D` is the largest image
-//! motion of the probe pixels over the window (so there is at least one sample per pixel of
-//! motion), clamped to `1..=max_blur_samples`. Each instant is rendered by ray / ground
-//! intersection through the bearing table ([`crate::render`]) with a mip-mapped texture.
+//! each pixel is averaged over `N` instants at the middles of `N` equal parts of the window
+//! (motion blur by temporal supersampling: a box filter over the exposure), with
+//! `N = ceil(D * samples_per_px)` where `D` is the image motion over the window, so there is at
+//! least one sample per pixel of motion, clamped to `1..=max_blur_samples`:
+//!
+//! - `sampling = "adaptive"` (default): the image is cut into `tile_px` x `tile_px` tiles (16 px)
+//!   and `D` is the largest motion of each tile's four corners (pixel edges; the motion field of
+//!   the ground plane is smooth, largest at a tile's corners), capped at the probes' count; under
+//!   a spin about the optical axis the image averages ~0.55 of the fastest count;
+//! - `sampling = "uniform"`: `D` is the largest motion of the probe pixels (7 x 5 grid with the
+//!   corners) for the whole image (the reference).
+//!
+//! Each instant is rendered by ray / ground intersection through the bearing table
+//! ([`crate::render`]) with a mip-mapped texture read at the pixel's mid-exposure footprint.
 //!
 //! # Radiometry and noise
 //!
@@ -46,7 +55,7 @@
 //! is capped (the usual machine-vision AE policy).
 
 use crate::error::{SimError, invalid, non_negative, positive};
-use crate::render::{CameraGeometry, PoseHistory, RayPose, reflectance};
+use crate::render::{CameraGeometry, PoseHistory, RayPose, Sampling, TileGrid, ground_hit};
 use crate::world::World;
 use ftq_core::msg::{CameraInfo, Image};
 use ftq_core::rng::Rng;
@@ -96,6 +105,11 @@ pub struct FrameCameraParams {
     pub samples_per_px: f64,
     /// Upper limit of temporal samples per frame.
     pub max_blur_samples: usize,
+    /// Blur samples per tile from its own motion (`adaptive`, default) or the probes' for the
+    /// whole image (`uniform`).
+    pub sampling: Sampling,
+    /// Tile side (px) of the adaptive blur sampling.
+    pub tile_px: usize,
 }
 
 impl Default for FrameCameraParams {
@@ -120,6 +134,8 @@ impl Default for FrameCameraParams {
             fixed_gain_db: 0.0,
             samples_per_px: 1.0,
             max_blur_samples: 256,
+            sampling: Sampling::Adaptive,
+            tile_px: 16,
         }
     }
 }
@@ -187,6 +203,9 @@ impl FrameCameraParams {
         if !(self.samples_per_px >= 1.0 && self.samples_per_px.is_finite()) {
             return Err(invalid("frame_camera.samples_per_px", "must be >= 1"));
         }
+        if !(1..=64).contains(&self.tile_px) {
+            return Err(invalid("frame_camera.tile_px", "must be in 1..=64"));
+        }
         if self.max_blur_samples == 0 {
             return Err(invalid("frame_camera.max_blur_samples", "must be >= 1"));
         }
@@ -197,8 +216,10 @@ impl FrameCameraParams {
 /// Statistics of one rendered frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameStats {
-    /// Temporal samples used for the motion blur.
+    /// Temporal samples of the fastest part of the image (the probes' count).
     pub blur_samples: usize,
+    /// Temporal samples per pixel averaged over the image (equal to `blur_samples` when uniform).
+    pub mean_samples: f64,
     /// Largest probe image motion over the exposure (px).
     pub motion_px: f64,
     /// Mean DN.
@@ -214,7 +235,7 @@ pub struct FrameCamera {
     exposure_s: f64,
     gain_db: f64,
     frame_index: u64,
-    lod: Vec<f32>,
+    tiles: TileGrid,
     last_stats: Option<FrameStats>,
 }
 
@@ -224,13 +245,13 @@ impl FrameCamera {
         params.validate()?;
         let geom = CameraGeometry::new(info)?;
         Ok(FrameCamera {
+            tiles: TileGrid::new(&geom, params.tile_px),
             exposure_s: params.fixed_exposure_s,
             gain_db: params.fixed_gain_db.min(params.gain_max_db),
             params,
             geom,
             rng,
             frame_index: 0,
-            lod: Vec::new(),
             last_stats: None,
         })
     }
@@ -284,43 +305,88 @@ impl FrameCamera {
             motion += self.geom.probe_motion(&prev, &p);
             prev = p;
         }
-        let n = ((motion * self.params.samples_per_px).ceil() as usize)
-            .clamp(1, self.params.max_blur_samples);
+        let count = |m: f64| {
+            ((m * self.params.samples_per_px).ceil() as usize)
+                .clamp(1, self.params.max_blur_samples)
+        };
+        let n = count(motion);
+        // Samples per tile: its own corners' motion (adaptive) or the probes' (uniform).
+        let needs: Vec<usize> = match self.params.sampling {
+            Sampling::Adaptive => self
+                .tiles
+                .tile_motion(&self.geom, history, t0, t_end_ns)
+                .into_iter()
+                .map(|m| count(m).min(n))
+                .collect(),
+            Sampling::Uniform => vec![n; self.tiles.ntx * self.tiles.nty],
+        };
+        // Poses of every distinct count, `k`-th of `m` at the middle of the `k`-th of `m` equal
+        // parts of the window (box filter over the exposure).
         let period = world.texture.period_m();
-        let poses: Vec<RayPose> = (0..n)
-            .map(|k| {
-                let t =
-                    t0 + (((k as f64 + 0.5) / n as f64) * (t_end_ns - t0) as f64).round() as Nanos;
-                let p = history.at(t).unwrap_or(pb);
-                self.geom.ray_pose(&p, period)
-            })
-            .collect();
+        let mut pose_sets: Vec<Vec<RayPose>> = vec![Vec::new(); n + 1];
+        for &m in &needs {
+            if pose_sets[m].is_empty() {
+                pose_sets[m] = (0..m)
+                    .map(|k| {
+                        let t = t0
+                            + (((k as f64 + 0.5) / m as f64) * (t_end_ns - t0) as f64).round()
+                                as Nanos;
+                        self.geom.ray_pose(&history.at(t).unwrap_or(pb), period)
+                    })
+                    .collect();
+            }
+        }
         let mid = history.at((t0 + t_end_ns) / 2).unwrap_or(pb);
-        let mut lod = std::mem::take(&mut self.lod);
-        self.geom
-            .lod_map(&self.geom.ray_pose(&mid, period), &world.texture, &mut lod);
+        let pose_lod = self.geom.ray_pose(&mid, period);
         let w = self.geom.width();
         let mut out = vec![0f32; w * self.geom.height()];
-        let inv = 1.0 / n as f32;
         let geom = &self.geom;
         let tex = &world.texture;
-        out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            for (x, o) in row.iter_mut().enumerate() {
-                let i = y * w + x;
-                let b = &geom.bearings[i];
-                let l = lod[i];
-                let mut acc = 0.0;
-                for p in &poses {
-                    acc += reflectance(b, l, p, tex);
+        let grid = &self.tiles;
+        let (sky, mean) = ((tex.num_levels() - 1) as f32, tex.mean() as f32);
+        let ts = grid.tile_px;
+        out.par_chunks_mut(ts * w)
+            .enumerate()
+            .for_each(|(j, rows)| {
+                for i in 0..grid.ntx {
+                    let (x0, y0, tw, th) = grid.rect(geom, i, j);
+                    let poses = &pose_sets[needs[j * grid.ntx + i]];
+                    let inv = 1.0 / poses.len() as f32;
+                    for y in y0..y0 + th {
+                        for x in x0..x0 + tw {
+                            let k = y * w + x;
+                            let b = &geom.bearings[k];
+                            let lod = match ground_hit(b, &pose_lod) {
+                                Some((_, _, t, cos)) => {
+                                    tex.lod(t * geom.pixel_angle[k] / cos.sqrt())
+                                }
+                                None => sky,
+                            };
+                            let sampler = tex.sampler(lod);
+                            let mut acc = 0.0;
+                            for p in poses {
+                                acc += match ground_hit(b, p) {
+                                    Some((hx, hy, _, _)) => sampler.sample(hx, hy),
+                                    None => mean,
+                                };
+                            }
+                            rows[(y - y0) * w + x] = acc * inv;
+                        }
+                    }
                 }
-                *o = acc * inv;
-            }
-        });
-        self.lod = lod;
+            });
+        let pixel_samples: usize = (0..self.tiles.nty)
+            .flat_map(|j| (0..self.tiles.ntx).map(move |i| (i, j)))
+            .map(|(i, j)| {
+                let (_, _, tw, th) = self.tiles.rect(&self.geom, i, j);
+                needs[j * self.tiles.ntx + i] * tw * th
+            })
+            .sum();
         Ok((
             out,
             FrameStats {
                 blur_samples: n,
+                mean_samples: pixel_samples as f64 / (w * self.geom.height()) as f64,
                 motion_px: motion,
                 mean_dn: 0.0,
             },
@@ -413,6 +479,52 @@ mod tests {
             });
         }
         h
+    }
+
+    #[test]
+    fn adaptive_blur_matches_the_uniform_one() {
+        let tex = Texture::procedural(2, 512, 0.01, 0.16).unwrap();
+        let world = World::new(tex, 500.0).unwrap();
+        let h = hover_history(20.0);
+        let render = |sampling| {
+            let p = FrameCameraParams {
+                sampling,
+                ..Default::default()
+            };
+            let mut cam = FrameCamera::new(&reference_frame_camera(), p, Rng::new(1)).unwrap();
+            cam.render_reflectance(60_000_000, 0.010, &h, &world)
+                .unwrap()
+        };
+        let (a, sa) = render(Sampling::Adaptive);
+        let (u, su) = render(Sampling::Uniform);
+        assert_eq!(sa.blur_samples, su.blur_samples);
+        assert!(sa.mean_samples < 0.8 * su.mean_samples, "{sa:?} {su:?}");
+        let mean = u.iter().map(|&v| v as f64).sum::<f64>() / u.len() as f64;
+        let mad = a
+            .iter()
+            .zip(&u)
+            .map(|(x, y)| (x - y).abs() as f64)
+            .sum::<f64>()
+            / u.len() as f64;
+        assert!(mad < 0.02 * mean, "mean |diff| {mad} vs mean {mean}");
+        // The blur is real: the blurred image differs from a static one far more.
+        let (st, _) = {
+            let mut cam = FrameCamera::new(
+                &reference_frame_camera(),
+                FrameCameraParams::default(),
+                Rng::new(1),
+            )
+            .unwrap();
+            cam.render_reflectance(60_000_000, 0.010, &hover_history(0.0), &world)
+                .unwrap()
+        };
+        let mad_static = st
+            .iter()
+            .zip(&u)
+            .map(|(x, y)| (x - y).abs() as f64)
+            .sum::<f64>()
+            / u.len() as f64;
+        assert!(mad_static > 5.0 * mad, "{mad_static} vs {mad}");
     }
 
     #[test]

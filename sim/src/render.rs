@@ -17,6 +17,7 @@ use ftq_core::camera::{AnyCamera, Camera, Extrinsic};
 use ftq_core::msg::CameraInfo;
 use ftq_core::time::Nanos;
 use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
 /// One body pose of the trajectory.
@@ -307,6 +308,102 @@ impl CameraGeometry {
                 }
             });
     }
+}
+
+/// A tiling of the image into `tile_px` squares, with the tile corners (pixel edges) as motion
+/// probes: the cameras give each tile the temporal samples its own image motion needs.
+#[derive(Debug, Clone)]
+pub struct TileGrid {
+    pub tile_px: usize,
+    /// Tiles across and down.
+    pub ntx: usize,
+    pub nty: usize,
+    corner_px: Vec<Vector2<f64>>,
+    corner_bc: Vec<Option<Vector3<f64>>>,
+}
+
+impl TileGrid {
+    /// The tiling of `geom`'s image.
+    pub fn new(geom: &CameraGeometry, tile_px: usize) -> Self {
+        let (w, h) = (geom.width(), geom.height());
+        let ts = tile_px.max(1);
+        let (ntx, nty) = (w.div_ceil(ts), h.div_ceil(ts));
+        let mut corner_px = Vec::with_capacity((ntx + 1) * (nty + 1));
+        for j in 0..=nty {
+            for i in 0..=ntx {
+                corner_px.push(Vector2::new(
+                    (i * ts).min(w) as f64 - 0.5,
+                    (j * ts).min(h) as f64 - 0.5,
+                ));
+            }
+        }
+        let corner_bc = corner_px
+            .iter()
+            .map(|q| geom.model.unproject(q).map(|b| b.normalize()))
+            .collect();
+        TileGrid {
+            tile_px: ts,
+            ntx,
+            nty,
+            corner_px,
+            corner_bc,
+        }
+    }
+
+    /// Pixel rectangle `(x0, y0, w, h)` of tile `(i, j)`.
+    pub fn rect(&self, geom: &CameraGeometry, i: usize, j: usize) -> (usize, usize, usize, usize) {
+        let (x0, y0) = (i * self.tile_px, j * self.tile_px);
+        (
+            x0,
+            y0,
+            self.tile_px.min(geom.width() - x0),
+            self.tile_px.min(geom.height() - y0),
+        )
+    }
+
+    /// Largest corner motion (px) of every tile (row-major) over `[t0, t1]`, summed over the
+    /// recorded poses inside the interval.
+    pub fn tile_motion(
+        &self,
+        geom: &CameraGeometry,
+        history: &PoseHistory,
+        t0: Nanos,
+        t1: Nanos,
+    ) -> Vec<f64> {
+        let mut acc = vec![0.0; self.corner_px.len()];
+        if let Some(mut prev) = history.at(t0) {
+            for t in history.times_between(t0, t1).chain(std::iter::once(t1)) {
+                let p = history.at(t).unwrap_or(prev);
+                geom.points_motion(&self.corner_px, &self.corner_bc, &prev, &p, &mut acc);
+                prev = p;
+            }
+        }
+        let row = self.ntx + 1;
+        let mut out = Vec::with_capacity(self.ntx * self.nty);
+        for j in 0..self.nty {
+            for i in 0..self.ntx {
+                let c = j * row + i;
+                out.push(
+                    acc[c]
+                        .max(acc[c + 1])
+                        .max(acc[c + row])
+                        .max(acc[c + row + 1]),
+                );
+            }
+        }
+        out
+    }
+}
+
+/// How a camera chooses its temporal samples (see the cameras' module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sampling {
+    /// Each tile gets the samples its own image motion needs.
+    #[default]
+    Adaptive,
+    /// Every pixel gets the samples the fastest probe needs (the reference schedule).
+    Uniform,
 }
 
 /// Ray / ground intersection of bearing `b` at `pose`: `(x, y, t, cos_incidence)`.
