@@ -101,11 +101,37 @@ fn update_schur_with_range_factors(bencher: divan::Bencher) {
     bench_update(bencher, true, true);
 }
 
+/// CPU time of this thread (ns), from /proc/thread-self/schedstat (Linux): unlike wall time it
+/// does not count the time the thread waits for a core on a loaded machine.
+fn cpu_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
 fn breakdown(range: bool) {
     let mut s = setup(config(range, true));
     let reps = 200;
     let mut t = [Duration::ZERO; 10];
     let mut last = None;
+    // CPU time of the updates: (clone + update) minus clone alone
+    let c0 = cpu_ns();
+    for _ in 0..reps {
+        std::hint::black_box(s.smoother.clone());
+    }
+    let c1 = cpu_ns();
+    for _ in 0..reps {
+        let mut sm = s.smoother.clone();
+        std::hint::black_box(sm.add_frame(&input(&s.next), &mut s.init).unwrap());
+    }
+    let c2 = cpu_ns();
+    if let (Some(c0), Some(c1), Some(c2)) = (c0, c1, c2) {
+        let per = ((c2 - c1) as f64 - (c1 - c0) as f64) / reps as f64 * 1e-3;
+        println!("cpu time per update (range factors {range}): {per:.0} us (mean of {reps})");
+    }
     for _ in 0..reps {
         let mut sm = s.smoother.clone();
         let t0 = Instant::now();

@@ -154,7 +154,8 @@ pub struct FastWorkspace {
     hf_gn: Vec<f64>,
     hf: Vec<f64>,
     sdf: Vec<f64>,
-    tmp: Vec<f64>,
+    /// Column `c` of `A` has non-zeros in rows `c..col_end[c]` only.
+    col_end: Vec<usize>,
     c: Vec<Matrix3<f64>>,
     cinv: Vec<Matrix3<f64>>,
     gl: Vec<Vector3<f64>>,
@@ -208,8 +209,8 @@ fn robustify<const R: usize, const K: usize>(
     rho
 }
 
-/// `M[r0.., c0..] += m` for a block of a column-major `nf x nf` matrix.
-#[inline]
+/// `M[r0.., c0..] += sign * blk` for a block of a column-major `nf x nf` matrix.
+#[inline(always)]
 fn add_block<const R: usize, const C: usize>(
     m: &mut [f64],
     nf: usize,
@@ -218,28 +219,41 @@ fn add_block<const R: usize, const C: usize>(
     blk: &SMatrix<f64, R, C>,
     sign: f64,
 ) {
-    for c in 0..C {
+    for (c, src) in blk.as_slice().chunks_exact(R).enumerate() {
         let col = &mut m[(c0 + c) * nf + r0..(c0 + c) * nf + r0 + R];
-        for (r, v) in col.iter_mut().enumerate() {
-            *v += sign * blk[(r, c)];
+        for (v, b) in col.iter_mut().zip(src) {
+            *v += sign * b;
         }
     }
 }
 
-/// `y = M x` for a symmetric column-major matrix of which only the lower triangle is read.
-fn sym_lower_mul(m: &[f64], nf: usize, x: &[f64], y: &mut [f64]) {
-    y.iter_mut().for_each(|v| *v = 0.0);
-    for c in 0..nf {
-        let col = &m[c * nf..(c + 1) * nf];
-        let xc = x[c];
-        y[c] += col[c] * xc;
-        let mut acc = 0.0;
-        for r in c + 1..nf {
-            y[r] += col[r] * xc;
-            acc += col[r] * x[r];
+/// `M[r0..r0 + 6, c0..c0 + 6] -= x y^T` for 6x3 blocks `x`, `y` (one Schur update), without a
+/// temporary.
+#[inline(always)]
+fn sub_outer_6x3(m: &mut [f64], nf: usize, r0: usize, c0: usize, x: &M6x3, y: &M6x3) {
+    let xs = x.as_slice();
+    for c in 0..6 {
+        let col: &mut [f64; 6] = (&mut m[(c0 + c) * nf + r0..(c0 + c) * nf + r0 + 6])
+            .try_into()
+            .expect("6 rows");
+        let (y0, y1, y2) = (y[(c, 0)], y[(c, 1)], y[(c, 2)]);
+        for r in 0..6 {
+            col[r] -= xs[r] * y0 + xs[6 + r] * y1 + xs[12 + r] * y2;
         }
-        y[c] += acc;
     }
+}
+
+/// `x^T M x` for a symmetric column-major matrix of which only the lower triangle is read, and
+/// in column `c` only the rows `c..col_end[c]` (the rest are zero).
+fn sym_lower_quad(m: &[f64], nf: usize, col_end: &[usize], x: &[f64]) -> f64 {
+    let mut q = 0.0;
+    for c in 0..nf {
+        let col = &m[c * nf + c..c * nf + col_end[c]];
+        let xs = &x[c..col_end[c]];
+        let off: f64 = col[1..].iter().zip(&xs[1..]).map(|(a, b)| a * b).sum();
+        q += x[c] * (col[0] * x[c] + 2.0 * off);
+    }
+    q
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -445,6 +459,10 @@ impl<C: Camera> FastProblem<'_, C> {
         let nf = ws.nf;
         ws.a.iter_mut().for_each(|v| *v = 0.0);
         ws.gf.iter_mut().for_each(|v| *v = 0.0);
+        // every frame's own 15x15 block, widened by the factors below
+        for (c, e) in ws.col_end.iter_mut().enumerate() {
+            *e = (c / 15 + 1) * 15;
+        }
         let st = &ws.state;
         let mut cost = 0.0;
         // frame-only trait factors
@@ -474,6 +492,7 @@ impl<C: Camera> FastProblem<'_, C> {
                                 let (row, col) = (offs[a] + r, offs[b] + c);
                                 if row >= col {
                                     ws.a[col * nf + row] += blk[(r, c)];
+                                    ws.col_end[col] = ws.col_end[col].max(row + 1);
                                 }
                             }
                         }
@@ -497,6 +516,9 @@ impl<C: Camera> FastProblem<'_, C> {
             }
             for (k, v) in g.iter().enumerate() {
                 ws.gf[o + k] += v;
+            }
+            for e in &mut ws.col_end[o..o + 30] {
+                *e = (*e).max(o + 30);
             }
         }
         // landmarks
@@ -580,25 +602,11 @@ impl<C: Camera> FastProblem<'_, C> {
                     ws.hf_gn[15 * fa + q] += r[q];
                 }
                 // diagonal block (full 6x6; the Cholesky reads the lower part)
-                add_block(
-                    &mut ws.s,
-                    nf,
-                    15 * fa,
-                    15 * fa,
-                    &(ta * ws.b[a].transpose()),
-                    -1.0,
-                );
+                sub_outer_6x3(&mut ws.s, nf, 15 * fa, 15 * fa, &ws.b[a], &ta);
                 for b in a + 1..s1 {
                     let fb = ws.links[b].frame;
                     // links are ordered by frame: fb > fa, the block (fb, fa) is in the lower part
-                    add_block(
-                        &mut ws.s,
-                        nf,
-                        15 * fb,
-                        15 * fa,
-                        &(ws.b[b] * ta.transpose()),
-                        -1.0,
-                    );
+                    sub_outer_6x3(&mut ws.s, nf, 15 * fb, 15 * fa, &ws.b[b], &ta);
                 }
             }
         }
@@ -641,11 +649,8 @@ impl<C: Camera> FastProblem<'_, C> {
     }
 
     /// `x^T H x` for a vector split into frame and landmark parts.
-    fn quad(&self, ws: &mut FastWorkspace, xf: &[f64], xl: &[Vector3<f64>]) -> f64 {
-        let mut tmp = std::mem::take(&mut ws.tmp);
-        sym_lower_mul(&ws.a, ws.nf, xf, &mut tmp);
-        let mut q = dot(xf, &tmp);
-        ws.tmp = tmp;
+    fn quad(&self, ws: &FastWorkspace, xf: &[f64], xl: &[Vector3<f64>]) -> f64 {
+        let mut q = sym_lower_quad(&ws.a, ws.nf, &ws.col_end, xf);
         for (li, x) in xl.iter().enumerate() {
             q += x.dot(&(ws.c[li] * x));
             for k in ws.link_start[li]..ws.link_start[li + 1] {
@@ -688,15 +693,10 @@ impl<C: Camera> FastProblem<'_, C> {
         ws.nf = nf;
         ws.a.resize(nf * nf, 0.0);
         ws.s.resize(nf * nf, 0.0);
-        for v in [
-            &mut ws.gf,
-            &mut ws.hf_gn,
-            &mut ws.hf,
-            &mut ws.sdf,
-            &mut ws.tmp,
-        ] {
+        for v in [&mut ws.gf, &mut ws.hf_gn, &mut ws.hf, &mut ws.sdf] {
             v.resize(nf, 0.0);
         }
+        ws.col_end.resize(nf, 0);
         ws.c.resize(nl, Matrix3::zeros());
         ws.cinv.resize(nl, Matrix3::zeros());
         for v in [&mut ws.gl, &mut ws.hl_gn, &mut ws.hl, &mut ws.sdl] {
@@ -885,11 +885,16 @@ mod tests {
     use super::*;
 
     #[test]
-    fn symmetric_lower_product_matches_dense() {
-        let n = 7;
+    fn symmetric_lower_quadratic_form_matches_dense() {
+        let n = 30;
+        // banded: |i - j| < 15
         let full = nalgebra::DMatrix::<f64>::from_fn(n, n, |i, j| {
             let (a, b) = (i.max(j) as f64, i.min(j) as f64);
-            1.0 / (1.0 + a + 2.0 * b) + if i == j { 2.0 } else { 0.0 }
+            if i.abs_diff(j) < 15 {
+                1.0 / (1.0 + a + 2.0 * b) + if i == j { 2.0 } else { 0.0 }
+            } else {
+                0.0
+            }
         });
         // lower triangle only, garbage above
         let mut m = vec![0.0; n * n];
@@ -898,12 +903,30 @@ mod tests {
                 m[c * n + r] = if r >= c { full[(r, c)] } else { 1e9 };
             }
         }
+        let col_end: Vec<usize> = (0..n).map(|c| (c + 15).min(n)).collect();
         let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
-        let mut y = vec![0.0; n];
-        sym_lower_mul(&m, n, &x, &mut y);
-        let want = &full * nalgebra::DVector::from_column_slice(&x);
-        for i in 0..n {
-            assert!((y[i] - want[i]).abs() < 1e-12);
+        let xv = nalgebra::DVector::from_column_slice(&x);
+        let want = xv.dot(&(&full * &xv));
+        assert!((sym_lower_quad(&m, n, &col_end, &x) - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn schur_outer_update_matches_dense() {
+        let n = 12;
+        let x = M6x3::from_fn(|i, j| (i as f64 + 0.3 * j as f64).cos());
+        let y = M6x3::from_fn(|i, j| (0.5 * i as f64 - j as f64).sin());
+        let mut m = vec![1.0; n * n];
+        sub_outer_6x3(&mut m, n, 6, 0, &x, &y);
+        let want = x * y.transpose();
+        for c in 0..n {
+            for r in 0..n {
+                let expect = if (6..12).contains(&r) && c < 6 {
+                    1.0 - want[(r - 6, c)]
+                } else {
+                    1.0
+                };
+                assert!((m[c * n + r] - expect).abs() < 1e-14);
+            }
         }
     }
 }

@@ -1,6 +1,7 @@
 //! The fixed-lag smoother itself: window bookkeeping, graph construction, solve.
 
-use std::collections::{HashMap, HashSet, VecDeque};
+use std::collections::VecDeque;
+use std::hash::{BuildHasherDefault, Hasher};
 use std::sync::Arc;
 
 use ftq_core::camera::{Camera, Extrinsic};
@@ -20,6 +21,31 @@ use crate::imu::{ImuBias, NavState, PreintError};
 use crate::priors::{GravityDirectionFactor, PositionYawFactor, roll_pitch_of, yaw_of};
 use crate::range_height::{RangeHeightFactor, height_from_range};
 use crate::reprojection::ReprojectionFactor;
+
+/// Hasher for the integer keys of the window's maps (track ids): the splitmix64 finalizer,
+/// deterministic and much cheaper than SipHash for a few thousand look-ups per update.
+#[derive(Default, Clone, Copy)]
+struct IdHasher(u64);
+
+impl Hasher for IdHasher {
+    fn finish(&self) -> u64 {
+        let mut z = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 << 8 | self.0 >> 56) ^ u64::from(b);
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = self.0.rotate_left(29) ^ v;
+    }
+}
+
+type HashMap<K, V> = std::collections::HashMap<K, V, BuildHasherDefault<IdHasher>>;
+type HashSet<K> = std::collections::HashSet<K, BuildHasherDefault<IdHasher>>;
 
 /// One camera frame for [`Smoother::add_frame`].
 #[derive(Debug, Clone, Copy)]
@@ -216,7 +242,7 @@ impl<C: Camera + 'static> Smoother<C> {
             camera,
             extrinsic,
             frames: VecDeque::new(),
-            landmarks: HashMap::new(),
+            landmarks: HashMap::default(),
             next_id: 0,
             first_id: 0,
             init_state: initial,
@@ -406,7 +432,7 @@ impl<C: Camera + 'static> Smoother<C> {
             }
             prev_t = Some(s.t_ns);
         }
-        let mut seen = HashSet::new();
+        let mut seen = HashSet::default();
         for &(track_id, px) in input.observations {
             if !px.iter().all(|v| v.is_finite()) {
                 return Err(SmootherError::BadObservation { track_id });
@@ -642,7 +668,7 @@ impl<C: Camera + 'static> Smoother<C> {
             }
         }
         // landmarks with enough observations
-        let mut count: HashMap<u64, usize> = HashMap::new();
+        let mut count: HashMap<u64, usize> = HashMap::default();
         for f in &self.frames {
             for (id, _) in &f.obs {
                 if self.landmarks.contains_key(id) {
