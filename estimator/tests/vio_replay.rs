@@ -81,6 +81,7 @@ fn events_spinning_hover() {
     assert!(rep.stats.vio_poses > 80, "{:?}", rep.stats);
     assert!(sc.ate_m < 0.10, "ATE {}", sc.ate_m);
     assert!(sc.yaw_err_max_deg < 10.0, "yaw {}", sc.yaw_err_max_deg);
+    check_timing(&rep);
 }
 
 #[test]
