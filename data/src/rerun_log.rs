@@ -11,7 +11,18 @@ use ftq_core::msg::{EventPacket, Image};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::Path;
 
-pub use rerun::RecordingStreamError as RerunError;
+/// A rerun logging problem.
+#[derive(Debug, thiserror::Error)]
+pub enum RerunError {
+    #[error("rerun: {0}")]
+    Stream(#[from] rerun::RecordingStreamError),
+    #[error("invalid rerun application id `{0}` (must not be empty)")]
+    AppId(String),
+}
+
+fn app_id(app: &str) -> Result<rerun::ApplicationId, RerunError> {
+    rerun::ApplicationId::try_new(app).map_err(|_| RerunError::AppId(app.to_string()))
+}
 
 /// A rerun recording.
 pub struct RerunLogger {
@@ -26,15 +37,23 @@ impl RerunLogger {
     /// Record to an `.rrd` file.
     pub fn save(app: &str, path: impl AsRef<Path>) -> Result<Self, RerunError> {
         Ok(Self {
-            rec: rerun::RecordingStreamBuilder::new(app).save(path.as_ref())?,
+            rec: rerun::RecordingStreamBuilder::new(app_id(app)?).save(path.as_ref())?,
         })
     }
 
     /// Stream to a viewer started (or found) on this machine.
     pub fn spawn(app: &str) -> Result<Self, RerunError> {
         Ok(Self {
-            rec: rerun::RecordingStreamBuilder::new(app).spawn()?,
+            rec: rerun::RecordingStreamBuilder::new(app_id(app)?).spawn()?,
         })
+    }
+
+    fn log<AS: ?Sized + rerun::AsComponents>(
+        &self,
+        path: impl Into<rerun::EntityPath>,
+        what: &AS,
+    ) -> Result<(), RerunError> {
+        Ok(self.rec.log(path, what)?)
     }
 
     /// Set the time (s) of the following logs.
@@ -45,7 +64,7 @@ impl RerunLogger {
     /// A whole trajectory as a line strip under `world/<name>`.
     pub fn log_trajectory(&self, name: &str, t: &Trajectory) -> Result<(), RerunError> {
         let pts: Vec<[f32; 3]> = t.p.iter().map(v3).collect();
-        self.rec.log(
+        self.log(
             format!("world/{name}/trajectory"),
             &rerun::LineStrips3D::new([pts]),
         )
@@ -65,7 +84,7 @@ impl RerunLogger {
             q_WB.k as f32,
             q_WB.w as f32,
         ]);
-        self.rec.log(
+        self.log(
             format!("world/{name}/pose"),
             &rerun::Transform3D::from_translation_rotation(v3(p_BinW), q),
         )
@@ -73,7 +92,7 @@ impl RerunLogger {
 
     /// A frame-camera image.
     pub fn log_image(&self, im: &Image) -> Result<(), RerunError> {
-        self.rec.log(
+        self.log(
             "camera/image",
             &rerun::Image::from_elements(&im.data, [im.width, im.height], rerun::ColorModel::L),
         )
@@ -82,7 +101,7 @@ impl RerunLogger {
     /// Tracked features (pixel coordinates) on the camera image.
     pub fn log_features(&self, pts: &[(f64, f64)]) -> Result<(), RerunError> {
         let p: Vec<[f32; 2]> = pts.iter().map(|&(x, y)| [x as f32, y as f32]).collect();
-        self.rec.log("camera/features", &rerun::Points2D::new(p))
+        self.log("camera/features", &rerun::Points2D::new(p))
     }
 
     /// An event frame accumulated from a packet (grey 128, ON 255, OFF 0; last event wins).
@@ -94,7 +113,7 @@ impl RerunLogger {
                     if e.polarity { 255 } else { 0 };
             }
         }
-        self.rec.log(
+        self.log(
             "events/frame",
             &rerun::Image::from_elements(&img, [p.width, p.height], rerun::ColorModel::L),
         )
@@ -103,6 +122,6 @@ impl RerunLogger {
     /// Landmarks in the world.
     pub fn log_landmarks(&self, pts: &[Vector3<f64>]) -> Result<(), RerunError> {
         let p: Vec<[f32; 3]> = pts.iter().map(v3).collect();
-        self.rec.log("world/landmarks", &rerun::Points3D::new(p))
+        self.log("world/landmarks", &rerun::Points3D::new(p))
     }
 }
