@@ -50,10 +50,13 @@ fn spinning(camera: CameraChoice) -> (Simulator, [f64; 4]) {
 }
 
 fn spinning_with(camera: CameraChoice, events: EventCameraParams) -> (Simulator, [f64; 4]) {
-    let sc = scenario_with(camera, events);
+    spinning_scenario(&scenario_with(camera, events))
+}
+
+fn spinning_scenario(sc: &Scenario) -> (Simulator, [f64; 4]) {
     let n = paper_primary_axis(&sc.dynamics.vehicle, 2, 0.15);
     let eq = relaxed_hover(&sc.dynamics, 2, n).expect("relaxed hover");
-    let mut sim = Simulator::new(&sc).expect("simulator");
+    let mut sim = Simulator::new(sc).expect("simulator");
     sim.fail_rotor_now(2).expect("rotor");
     // Attitude with the primary axis vertical.
     let q = UnitQuaternion::rotation_between(&eq.n_B, &Vector3::z())
@@ -95,6 +98,14 @@ fn frames_hover_1s(b: Bencher) {
 #[divan::bench(sample_count = 3)]
 fn frames_spin_1s(b: Bencher) {
     b.with_inputs(|| spinning(CameraChoice::Frames))
+        .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 1_000_000_000));
+}
+
+#[divan::bench(sample_count = 2)]
+fn frames_spin_1s_uniform_baseline(b: Bencher) {
+    let mut sc = scenario(CameraChoice::Frames);
+    sc.sensors.frame_camera.sampling = Sampling::Uniform;
+    b.with_inputs(|| spinning_scenario(&sc))
         .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 1_000_000_000));
 }
 

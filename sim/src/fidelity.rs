@@ -7,7 +7,7 @@
 //!   blurred and of a static render (convolution adds variances, a uniform arc of angle `A`
 //!   has variance `A^2 / 12`), and must equal `omega R T`.
 //! - [`event_sampling_check`]: the event count of a spinning scene with the default sampling
-//!   and with twice the sampling rate.
+//!   and with twice the sampling rate (each [`EventRun`] names its `max_px_per_sample`).
 //! - [`lux_row`]: at a scene illuminance, the frame camera's auto-exposure, gain, mean level and
 //!   SNR, and the event camera's event rate under a yaw spin and its noise rate in a static
 //!   scene.
@@ -131,6 +131,8 @@ pub fn blur_check(omega: f64, exposure_s: f64, radius_m: f64) -> Result<BlurChec
 /// Result of an event-camera run.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EventRun {
+    /// The schedule's largest image motion per sample (px).
+    pub max_px_per_sample: f64,
     pub events: usize,
     pub noise_events: usize,
     pub dropped_events: usize,
@@ -160,10 +162,12 @@ pub fn event_run(
     ms: i64,
 ) -> Result<EventRun, SimError> {
     let world = World::new(texture.clone(), env_lux)?;
+    let max_px_per_sample = params.max_px_per_sample;
     let mut cam = EventCamera::new(&reference_event_camera(), params, Rng::new(9))?;
     let h = yaw_history(Vector3::new(0.3, -0.2, 2.0), yaw_rate, ms);
     cam.advance(0, &h, &world)?;
     let mut r = EventRun {
+        max_px_per_sample,
         duration_s: ms as f64 * 1e-3,
         pixels: cam.geometry().width() * cam.geometry().height(),
         ..Default::default()
