@@ -415,7 +415,19 @@ impl<C: Camera> FastProblem<'_, C> {
             j.fixed_view_mut::<15, 3>(0, 21)
                 .copy_from(&js[4].fixed_view::<15, 3>(0, 0));
             j.fixed_view_mut::<15, 6>(0, 24).copy_from(&js[5]);
-            t.sqrt_info * j
+            // W J with W upper triangular: row r of W starts at column r
+            let w = &t.sqrt_info;
+            for c in 0..30 {
+                let mut col = j.column_mut(c);
+                for r in 0..15 {
+                    let mut acc = 0.0;
+                    for q in r..15 {
+                        acc += w[(r, q)] * col[q];
+                    }
+                    col[r] = acc;
+                }
+            }
+            j
         });
         (e, j)
     }
@@ -505,17 +517,15 @@ impl<C: Camera> FastProblem<'_, C> {
             let (e, j) = self.imu_eval(st, t, true);
             let j = j.expect("jacobian");
             cost += e.norm_squared();
-            let h = j.transpose() * j;
-            let g = j.transpose() * e;
             let o = 15 * t.frame;
+            // lower triangle of J^T J and J^T e, as dot products of the 15-row columns
             for c in 0..30 {
+                let jc = j.column(c);
                 let col = &mut ws.a[(o + c) * nf + o..(o + c) * nf + o + 30];
-                for r in c..30 {
-                    col[r] += h[(r, c)];
+                for (r, v) in col.iter_mut().enumerate().skip(c) {
+                    *v += j.column(r).dot(&jc);
                 }
-            }
-            for (k, v) in g.iter().enumerate() {
-                ws.gf[o + k] += v;
+                ws.gf[o + c] += jc.dot(&e);
             }
             for e in &mut ws.col_end[o..o + 30] {
                 *e = (*e).max(o + 30);
