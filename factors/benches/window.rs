@@ -1,10 +1,14 @@
-//! One sliding-window update of the smoother: 10 keyframes + the newest frame, ~100 landmarks,
-//! ~800 reprojection residuals, IMU factors, 2 dogleg iterations with the Schur complement on
-//! landmarks, single thread (a one-thread global rayon pool; the fast backend uses no threads). Baselines in the same run: the same
-//! update with the sparse Cholesky on the full system, and with the range factors enabled.
+//! One sliding-window update of the smoother (`Smoother::add_frame`: IMU, keyframe decision,
+//! window maintenance, problem build, optimization, culling): 10 keyframes, ~100 landmarks,
+//! ~700 reprojection residuals, IMU factors, 2 dogleg iterations with the Schur complement on
+//! landmarks, single thread (a one-thread global rayon pool; the fast backend uses no threads).
+//! Baselines in the same run: the same update with the generic solver's sparse Cholesky on the
+//! full system, and with the range factors enabled.
 //!
-//! Run: `cargo bench -p ftq-factors --bench window`. Afterwards a breakdown (graph build,
-//! linearization, linear solve) averaged over 200 updates is printed from the solver's summary.
+//! Run: `cargo bench -p ftq-factors --bench window`. Afterwards, for 200 updates: the CPU time
+//! per update (load-independent, from /proc/thread-self/schedstat) and the wall-time breakdown
+//! of the fast backend (prepare, problem build, linearize, Schur, factorize/solve, dogleg, trial
+//! cost, cull) from `FrameEstimate::fast_summary`.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
