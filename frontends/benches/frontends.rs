@@ -2,9 +2,12 @@
 //!
 //! Frames: two consecutive EuRoC V1_01 images reduced to 376 x 240 with `pyr_down`.
 //! - `fast_376x240`: FAST-9, threshold 18, with NMS;
-//! - `pyramid_376x240`: padded 2-level pyramid with Scharr derivatives (once per frame);
+//! - `pyramid_376x240`: padded 2-level pyramid with Scharr derivatives, freshly allocated;
+//! - `pyramid_376x240_rebuild`: the same into the buffers of an older pyramid (once per frame in
+//!   the tracker);
 //! - `klt_100_opencv` / `klt_100_warped`: 100 features, 2 levels, one direction;
-//! - `frame_fast_klt_100`: what one frame costs: pyramid + FAST + 100-feature KLT;
+//! - `frame_fast_klt_100`: what one frame costs: pyramid (rebuilt in reused buffers) + FAST +
+//!   100-feature KLT;
 //! - `tracker_frame`: the whole `FeatureTracker::process` (pyramid, KLT forward and backward,
 //!   RANSAC, bookkeeping, re-detection when needed).
 //!
@@ -74,6 +77,17 @@ fn pyramid_376x240(b: divan::Bencher) {
     });
 }
 
+/// What the tracker does once per frame: rebuild the pyramid in the buffers of an older one.
+#[divan::bench]
+fn pyramid_376x240_rebuild(b: divan::Bencher) {
+    let (img, other) = frames();
+    let mut p = KltPyramid::new(&other, 1, 24, true);
+    b.bench_local(|| {
+        p.rebuild(divan::black_box(&img), 1, 24, true);
+        p.levels.len()
+    });
+}
+
 #[divan::bench]
 fn klt_100_opencv(b: divan::Bencher) {
     let (i0, i1) = frames();
@@ -119,8 +133,11 @@ fn frame_fast_klt_100(b: divan::Bencher) {
     let s = seeds(&features(&i0));
     let p0 = KltPyramid::new(&i0, 1, 24, true);
     let params = WarpedParams::default();
-    b.bench(|| {
-        let p1 = KltPyramid::new(divan::black_box(&i1), 1, 24, true);
+    // The pyramid of the new frame reuses the buffers of the frame before the previous one,
+    // as in `FeatureTracker::process`.
+    let mut p1 = KltPyramid::new(&i0, 1, 24, true);
+    b.bench_local(|| {
+        p1.rebuild(divan::black_box(&i1), 1, 24, true);
         let c = detect(&i1, 18, true).len();
         track_warped(&p0, &p1, &s, &params).len() + c
     });

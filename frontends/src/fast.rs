@@ -106,7 +106,7 @@ fn offsets(stride: usize) -> [isize; 16] {
 
 /// Full segment test at buffer index `i` of a pixel that passed the quick test (>= 3 px from
 /// every border). Returns the score when it is a corner.
-#[inline]
+#[inline(always)]
 fn test_pixel(data: &[u8], i: usize, off: &[isize; 16], t: i32) -> Option<u8> {
     let v = data[i] as i16;
     let t = t as i16;
@@ -128,54 +128,107 @@ fn test_pixel(data: &[u8], i: usize, off: &[isize; 16], t: i32) -> Option<u8> {
     }
 }
 
-/// Quick rejection for a whole row (vectorisable): any arc of 9 contains pixel 0 or 8 and
-/// pixel 4 or 12 of the circle, so a corner needs `(b0|b8) & (b4|b12)` for brighter or the same
-/// for darker. Writes 1 into `cand[x]` for the columns that pass.
-fn quick_row(img: &GrayImage, y: usize, t: u8, cand: &mut [u8]) {
+/// Strong quick rejection for a whole row (vectorisable, `u8` lanes): an arc of 9 contiguous
+/// circle pixels contains two cyclically adjacent members of each of the four quadruples
+/// `{j, j+4, j+8, j+12}` (`j = 0..4`), i.e. `(f_j | f_{j+8}) & (f_{j+4} | f_{j+12})` holds for
+/// every `j`, for the brighter flags or for the darker ones. Writes 1 into `cand[x - 3]` for the
+/// columns that pass; only those get the full test. Needs `w >= 7`.
+#[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
+#[inline(always)]
+fn strong_quick_row(img: &GrayImage, y: usize, t: u8, cand: &mut [u8]) {
     let w = img.width();
-    let (up, mid, down) = (img.row(y - 3), img.row(y), img.row(y + 3));
     let n = w - 6;
-    let c = &mid[3..3 + n];
-    let p0 = &down[3..3 + n]; // (0, 3)
-    let p8 = &up[3..3 + n]; // (0, -3)
-    let p4 = &mid[6..6 + n]; // (3, 0)
-    let p12 = &mid[..n]; // (-3, 0)
-    for x in 0..n {
-        let v = c[x];
-        let hi = v.saturating_add(t);
-        let lo = v.saturating_sub(t);
-        let b = ((p0[x] > hi) | (p8[x] > hi)) & ((p4[x] > hi) | (p12[x] > hi));
-        let d = ((p0[x] < lo) | (p8[x] < lo)) & ((p4[x] < lo) | (p12[x] < lo));
-        cand[x] = (b | d) as u8;
+    let rows: [&[u8]; 7] = std::array::from_fn(|r| img.row(y + r - 3));
+    let circ = |k: usize| -> &[u8] {
+        let (dx, dy) = CIRCLE[k];
+        let o = (3 + dx) as usize;
+        &rows[(dy + 3) as usize][o..o + n]
+    };
+    let c = &rows[3][3..3 + n];
+    let mut mb = vec![1u8; n];
+    let mut md = vec![1u8; n];
+    for j in 0..4 {
+        let (p0, p4, p8, p12) = (circ(j), circ(j + 4), circ(j + 8), circ(j + 12));
+        for x in 0..n {
+            let v = c[x];
+            let hi = v.saturating_add(t);
+            let lo = v.saturating_sub(t);
+            let b = ((p0[x] > hi) | (p8[x] > hi)) & ((p4[x] > hi) | (p12[x] > hi));
+            let d = ((p0[x] < lo) | (p8[x] < lo)) & ((p4[x] < lo) | (p12[x] < lo));
+            mb[x] &= b as u8;
+            md[x] &= d as u8;
+        }
     }
+    for x in 0..n {
+        cand[x] = mb[x] | md[x];
+    }
+}
+
+/// Corners (before suppression) of rows `3 .. h - 3`: `(x, y, score)` in row-major order, and
+/// the score map (0 = not a corner).
+#[inline(always)]
+fn corners_impl(img: &GrayImage, threshold: u8) -> (Vec<(usize, usize, u8)>, Vec<u8>) {
+    let (w, h) = (img.width(), img.height());
+    let data = img.data();
+    let off = offsets(w);
+    let t = threshold as i32;
+    let mut scores = vec![0u8; w * h];
+    let mut found: Vec<(usize, usize, u8)> = Vec::new();
+    let mut cand = vec![0u8; w - 6];
+    for y in 3..h - 3 {
+        strong_quick_row(img, y, threshold, &mut cand);
+        // The full test and the score only where the row test passed (skipping 8 empty
+        // columns at a time).
+        let mut k0 = 0;
+        while k0 < cand.len() {
+            let e = (k0 + 8).min(cand.len());
+            if cand[k0..e].iter().all(|&c| c == 0) {
+                k0 = e;
+                continue;
+            }
+            for (k, &c) in cand.iter().enumerate().take(e).skip(k0) {
+                if c == 0 {
+                    continue;
+                }
+                let x = k + 3;
+                let i = y * w + x;
+                if let Some(s) = test_pixel(data, i, &off, t) {
+                    scores[i] = s;
+                    found.push((x, y, s));
+                }
+            }
+            k0 = e;
+        }
+    }
+    (found, scores)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn corners_avx2(img: &GrayImage, threshold: u8) -> (Vec<(usize, usize, u8)>, Vec<u8>) {
+    corners_impl(img, threshold)
 }
 
 /// FAST-9 corners of `img` for `threshold` (clamped to 0..=255), with or without 3x3
 /// non-maximum suppression; the same set as OpenCV's `FAST(img, kp, threshold, nms)` with
 /// `TYPE_9_16`, in row-major order. Without suppression the score is still reported.
+///
+/// Speed: a strong necessary condition is tested on whole rows (vectorised, an AVX2 build when
+/// the CPU has it); the full segment test and the score run only on the pixels that pass.
 pub fn detect(img: &GrayImage, threshold: u8, nonmax_suppression: bool) -> Vec<Corner> {
     let (w, h) = (img.width(), img.height());
     if w < 7 || h < 7 {
         return Vec::new();
     }
-    let data = img.data();
-    let off = offsets(w);
-    let t = threshold as i32;
-    // Score map (0 = not a corner) of the tested region.
-    let mut scores = vec![0u8; w * h];
-    let mut found: Vec<(usize, usize, u8)> = Vec::new();
-    let mut cand = vec![0u8; w - 6];
-    for y in 3..h - 3 {
-        quick_row(img, y, threshold, &mut cand);
-        for (k, _) in cand.iter().enumerate().filter(|(_, c)| **c != 0) {
-            let x = k + 3;
-            let i = y * w + x;
-            if let Some(s) = test_pixel(data, i, &off, t) {
-                scores[i] = s;
-                found.push((x, y, s));
-            }
-        }
-    }
+    #[cfg(target_arch = "x86_64")]
+    let (found, scores) = if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
+        unsafe { corners_avx2(img, threshold) }
+    } else {
+        corners_impl(img, threshold)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let (found, scores) = corners_impl(img, threshold);
     if !nonmax_suppression {
         return found
             .into_iter()
@@ -390,6 +443,22 @@ mod tests {
                         "seed {seed} t {t} nms {nms}"
                     );
                 }
+            }
+        }
+    }
+
+    /// Several 32-pixel chunks, the overlapping last chunk, the narrow scalar path, and the
+    /// threshold extremes.
+    #[test]
+    fn row_test_matches_brute_force_on_wide_and_narrow_images() {
+        for (w, h, seed) in [(101, 20, 4), (38, 12, 5), (37, 12, 6), (20, 15, 7)] {
+            let img = noise_image(w, h, seed);
+            for t in [0u8, 1, 25, 254, 255] {
+                assert_eq!(
+                    detect(&img, t, false),
+                    reference(&img, t as i32, false),
+                    "{w}x{h} t {t}"
+                );
             }
         }
     }

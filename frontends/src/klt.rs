@@ -74,6 +74,14 @@ pub struct LkResult {
 const W_BITS: i32 = 14;
 const FLT_SCALE: f32 = 1.0 / (1 << 20) as f32;
 
+/// `floor(v) as i32` without the libm call (`f32::floor` is not inlined on baseline x86_64):
+/// truncate, then step down for negative non-integers. Identical results, NaN included (0).
+#[inline(always)]
+fn ifloor(v: f32) -> i32 {
+    let i = v as i32;
+    i.saturating_sub(((i as f32) > v) as i32)
+}
+
 /// Fixed-point bilinear weights `(w00, w01, w10, w11)` of fractional offsets `(a, b)`.
 #[inline]
 fn weights(a: f32, b: f32) -> (i32, i32, i32, i32) {
@@ -402,7 +410,8 @@ fn template_warped(
         );
         let (mut r11, mut r12, mut r22) = (0i64, 0i64, 0i64);
         for x in 0..win {
-            let (fx, fy) = (sx.floor(), sy.floor());
+            // Inside the checked parallelogram: |s| < 2^24, so the integer floor is exact.
+            let (fx, fy) = (ifloor(sx) as f32, ifloor(sy) as f32);
             let (a, b) = (sx - fx, sy - fy);
             let i = (origin + fy as isize * stride as isize + fx as isize) as usize;
             let (w00, w01, w10, w11) = ((1.0 - a) * (1.0 - b), a * (1.0 - b), (1.0 - a) * b, a * b);
@@ -421,8 +430,8 @@ fn template_warped(
                 + w01 * d01[1] as f32
                 + w10 * d10[1] as f32
                 + w11 * d11[1] as f32;
-            let ix = ((at[0][0] * gx + at[0][1] * gy + 0.5).floor() as i32).clamp(-32767, 32767);
-            let iy = ((at[1][0] * gx + at[1][1] * gy + 0.5).floor() as i32).clamp(-32767, 32767);
+            let ix = ifloor(at[0][0] * gx + at[0][1] * gy + 0.5).clamp(-32767, 32767);
+            let iy = ifloor(at[1][0] * gx + at[1][1] * gy + 0.5).clamp(-32767, 32767);
             let k = y * win + x;
             s.ival[k] = (v * 32.0 + 0.5) as i16;
             s.dx[k] = ix as i16;
@@ -480,7 +489,7 @@ fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Sol
     let mut prev_delta = [0.0f32; 2];
     let sj = img_j.stride;
     for j in 0..max_iters {
-        let (inx, iny) = (nx.floor() as i32, ny.floor() as i32);
+        let (inx, iny) = (ifloor(nx), ifloor(ny));
         if !window_ok(inx, iny, img_j.width, img_j.height, win) {
             if level == 0 {
                 res.ok = false;
@@ -520,7 +529,7 @@ fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Sol
         // final window left the image).
         let fx = res.pos[0] - half;
         let fy = res.pos[1] - half;
-        let (ifx, ify) = (fx.floor() as i32, fy.floor() as i32);
+        let (ifx, ify) = (ifloor(fx), ifloor(fy));
         if !window_ok(ifx, ify, img_j.width, img_j.height, win) {
             res.ok = false;
             return;
@@ -563,7 +572,7 @@ fn track_level(
     let half = (win as f32 - 1.0) * 0.5;
     let px = prev_pt[0] - half;
     let py = prev_pt[1] - half;
-    let (ipx, ipy) = (px.floor() as i32, py.floor() as i32);
+    let (ipx, ipy) = (ifloor(px), ifloor(py));
     let (w, h) = (prev.img.width, prev.img.height);
     if !window_ok(ipx, ipy, w, h, win) {
         if level == 0 {
@@ -690,7 +699,7 @@ pub fn track_warped(
                 // OpenCV's exact fixed-point template.
                 let half = (win as f32 - 1.0) * 0.5;
                 let (px, py) = (u[0] - half, u[1] - half);
-                let (ipx, ipy) = (px.floor() as i32, py.floor() as i32);
+                let (ipx, ipy) = (ifloor(px), ifloor(py));
                 window_ok(ipx, ipy, pl.img.width, pl.img.height, win).then(|| {
                     template_fixed(pl, ipx, ipy, px - ipx as f32, py - ipy as f32, win, &mut s)
                 })

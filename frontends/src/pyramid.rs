@@ -36,37 +36,67 @@ pub fn reflect101(mut p: isize, len: usize) -> usize {
 }
 
 /// OpenCV `pyrDown` (8-bit, `BORDER_DEFAULT` = reflect 101), output `((w+1)/2) x ((h+1)/2)`.
+/// Integer arithmetic; an AVX2 build runs when the CPU has it (identical output).
 pub fn pyr_down(src: &GrayImage) -> GrayImage {
+    let mut dst = GrayImage::filled(1, 1, 0);
+    pyr_down_into(src, &mut dst);
+    dst
+}
+
+/// [`pyr_down`] into `dst` (its buffer is reused when it has the output size).
+pub fn pyr_down_into(src: &GrayImage, dst: &mut GrayImage) {
+    let (dw, dh) = (src.width().div_ceil(2), src.height().div_ceil(2));
+    if (dst.width(), dst.height()) != (dw, dh) {
+        *dst = GrayImage::filled(dw, dh, 0);
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
+            return unsafe { pyr_down_avx2(src, dst) };
+        }
+    }
+    pyr_down_impl(src, dst)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn pyr_down_avx2(src: &GrayImage, dst: &mut GrayImage) {
+    pyr_down_impl(src, dst)
+}
+
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
+fn pyr_down_impl(src: &GrayImage, dst: &mut GrayImage) {
     let (w, h) = (src.width(), src.height());
     let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
-    // Horizontal pass on every source row, on a row padded by 2 reflected pixels.
-    let mut hsum = vec![0u32; dw * h];
-    let mut padded = vec![0u8; w + 4];
-    for y in 0..h {
-        let row = src.row(y);
-        for (i, p) in padded.iter_mut().enumerate() {
-            *p = row[reflect101(i as isize - 2, w)];
-        }
-        let out = &mut hsum[y * dw..(y + 1) * dw];
-        for (x, o) in out.iter_mut().enumerate() {
-            let s = &padded[2 * x..2 * x + 5];
-            *o = s[0] as u32 + 4 * (s[1] as u32 + s[3] as u32) + 6 * s[2] as u32 + s[4] as u32;
-        }
-    }
-    let mut dst = vec![0u8; dw * dh];
+    let dst = dst.data_mut();
+    // Per output row: the vertical pass over the whole source row (contiguous, `u16`: at most
+    // 16 * 255), padded by 2 reflected columns, then the horizontal pass at even columns. The
+    // sum is exact, so the order of the two passes does not change the result.
+    let mut v = vec![0u16; w + 4];
     for y in 0..dh {
-        let r = |k: isize| {
-            let sy = reflect101(2 * y as isize + k, h);
-            &hsum[sy * dw..(sy + 1) * dw]
-        };
+        let r = |k: isize| src.row(reflect101(2 * y as isize + k, h));
         let (r0, r1, r2, r3, r4) = (r(-2), r(-1), r(0), r(1), r(2));
+        {
+            let vi = &mut v[2..2 + w];
+            for x in 0..w {
+                vi[x] = r0[x] as u16
+                    + 4 * (r1[x] as u16 + r3[x] as u16)
+                    + 6 * r2[x] as u16
+                    + r4[x] as u16;
+            }
+        }
+        for i in (0..2).chain(w + 2..w + 4) {
+            v[i] = v[2 + reflect101(i as isize - 2, w)];
+        }
         let out = &mut dst[y * dw..(y + 1) * dw];
-        for x in 0..dw {
-            let s = r0[x] + 4 * (r1[x] + r3[x]) + 6 * r2[x] + r4[x];
-            out[x] = ((s + 128) >> 8) as u8;
+        for (x, o) in out.iter_mut().enumerate() {
+            let s = &v[2 * x..2 * x + 5];
+            let sum = s[0] as u32 + 4 * (s[1] as u32 + s[3] as u32) + 6 * s[2] as u32 + s[4] as u32;
+            *o = ((sum + 128) >> 8) as u8;
         }
     }
-    GrayImage::new(dw, dh, dst).expect("pyr_down output size")
 }
 
 /// A Gaussian pyramid: `levels[0]` is the input, each next level is [`pyr_down`] of the previous.
@@ -117,10 +147,25 @@ impl<T: Copy> Padded<T> {
 impl Padded<u8> {
     /// Pad an image with `BORDER_REFLECT_101`.
     pub fn reflect(img: &GrayImage, pad: usize) -> Self {
+        let mut out = Padded {
+            width: 0,
+            height: 0,
+            pad,
+            stride: 0,
+            data: Vec::new(),
+        };
+        out.reflect_from(img, pad);
+        out
+    }
+
+    /// [`Padded::reflect`] into this buffer (reused when large enough: no allocation).
+    pub fn reflect_from(&mut self, img: &GrayImage, pad: usize) {
         let (w, h) = (img.width(), img.height());
         let stride = w + 2 * pad;
         let rows = h + 2 * pad;
-        let mut data = vec![0u8; stride * rows];
+        self.data.resize(stride * rows, 0);
+        (self.width, self.height, self.pad, self.stride) = (w, h, pad, stride);
+        let data = &mut self.data;
         let xmap: Vec<usize> = (0..stride)
             .map(|i| reflect101(i as isize - pad as isize, w))
             .collect();
@@ -132,21 +177,59 @@ impl Padded<u8> {
                 dst[i] = src[xmap[i]];
             }
         }
-        Padded {
-            width: w,
-            height: h,
-            pad,
-            stride,
-            data,
-        }
     }
 }
 
 /// OpenCV `calcScharrDeriv` of an image, zero-padded by `pad`: `[Ix, Iy]` per pixel (`i16`).
+/// Integer arithmetic; an AVX2 build runs when the CPU has it (identical output).
 pub fn scharr(img: &GrayImage, pad: usize) -> Padded<[i16; 2]> {
+    let mut out = Padded {
+        width: 0,
+        height: 0,
+        pad,
+        stride: 0,
+        data: Vec::new(),
+    };
+    scharr_into(img, pad, &mut out);
+    out
+}
+
+/// [`scharr`] into `out`, reusing its buffer when it already has this geometry (the zero
+/// border is then kept and only the interior is written).
+pub fn scharr_into(img: &GrayImage, pad: usize, out: &mut Padded<[i16; 2]>) {
     let (w, h) = (img.width(), img.height());
-    let stride = w + 2 * pad;
-    let mut data = vec![[0i16; 2]; stride * (h + 2 * pad)];
+    if (out.width, out.height, out.pad) != (w, h, pad)
+        || out.data.len() != (w + 2 * pad) * (h + 2 * pad)
+    {
+        *out = Padded {
+            width: w,
+            height: h,
+            pad,
+            stride: w + 2 * pad,
+            data: vec![[0i16; 2]; (w + 2 * pad) * (h + 2 * pad)],
+        };
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
+            return unsafe { scharr_avx2(img, out) };
+        }
+    }
+    scharr_impl(img, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn scharr_avx2(img: &GrayImage, out: &mut Padded<[i16; 2]>) {
+    scharr_impl(img, out)
+}
+
+#[inline(always)]
+fn scharr_impl(img: &GrayImage, out: &mut Padded<[i16; 2]>) {
+    let (w, h, pad) = (out.width, out.height, out.pad);
+    let stride = out.stride;
+    let data = &mut out.data;
     // Vertical pass into rows padded by one reflected value on each side.
     let mut t0 = vec![0i16; w + 2];
     let mut t1 = vec![0i16; w + 2];
@@ -175,19 +258,12 @@ pub fn scharr(img: &GrayImage, pad: usize) -> Padded<[i16; 2]> {
         t1[0] = t1[x0 + 1];
         t0[w + 1] = t0[x1 + 1];
         t1[w + 1] = t1[x1 + 1];
-        let out = &mut data[(y + pad) * stride + pad..(y + pad) * stride + pad + w];
-        for (x, o) in out.iter_mut().enumerate() {
+        let row = &mut data[(y + pad) * stride + pad..(y + pad) * stride + pad + w];
+        for (x, o) in row.iter_mut().enumerate() {
             let ix = t0[x + 2].wrapping_sub(t0[x]);
             let iy = (t1[x + 2] + t1[x]) * 3 + t1[x + 1] * 10;
             *o = [ix, iy];
         }
-    }
-    Padded {
-        width: w,
-        height: h,
-        pad,
-        stride,
-        data,
     }
 }
 
@@ -207,29 +283,67 @@ pub struct KltPyramid {
     pub levels: Vec<KltLevel>,
     /// Border of every level (the largest window the tracker may use).
     pub pad: usize,
+    /// Unpadded levels `1..` (reused by [`KltPyramid::rebuild`]).
+    scratch: Vec<GrayImage>,
 }
 
 impl KltPyramid {
     /// Build levels `0..=max_level` for windows up to `win` pixels; `with_deriv` also computes
     /// derivatives (needed when this image is the *previous* one of a tracking step).
     pub fn new(img: &GrayImage, max_level: usize, win: usize, with_deriv: bool) -> Self {
+        let mut p = KltPyramid {
+            levels: Vec::new(),
+            pad: win,
+            scratch: Vec::new(),
+        };
+        p.rebuild(img, max_level, win, with_deriv);
+        p
+    }
+
+    /// Rebuild this pyramid for a new image (same result as [`KltPyramid::new`]), reusing the
+    /// buffers of the previous build: no allocation when the image size is unchanged.
+    pub fn rebuild(&mut self, img: &GrayImage, max_level: usize, win: usize, with_deriv: bool) {
         let pad = win;
-        let mut levels = Vec::with_capacity(max_level + 1);
-        let mut cur = img.clone();
+        self.pad = pad;
+        let mut n = 0;
         for level in 0..=max_level {
             if level > 0 {
-                cur = pyr_down(&cur);
+                if self.scratch.len() < level {
+                    self.scratch.push(GrayImage::filled(1, 1, 0));
+                }
+                let (done, rest) = self.scratch.split_at_mut(level - 1);
+                let src = if level == 1 { img } else { &done[level - 2] };
+                pyr_down_into(src, &mut rest[0]);
             }
-            levels.push(KltLevel {
-                img: Padded::reflect(&cur, pad),
-                deriv: with_deriv.then(|| scharr(&cur, pad)),
-            });
+            let cur = if level == 0 {
+                img
+            } else {
+                &self.scratch[level - 1]
+            };
+            if self.levels.len() <= level {
+                self.levels.push(KltLevel {
+                    img: Padded::reflect(cur, pad),
+                    deriv: None,
+                });
+            } else {
+                self.levels[level].img.reflect_from(cur, pad);
+            }
+            let lv = &mut self.levels[level];
+            if with_deriv {
+                match lv.deriv.as_mut() {
+                    Some(d) => scharr_into(cur, pad, d),
+                    None => lv.deriv = Some(scharr(cur, pad)),
+                }
+            } else {
+                lv.deriv = None;
+            }
+            n = level + 1;
             let (nw, nh) = (cur.width().div_ceil(2), cur.height().div_ceil(2));
             if nw <= win || nh <= win {
                 break;
             }
         }
-        KltPyramid { levels, pad }
+        self.levels.truncate(n);
     }
 
     /// Index of the coarsest level.
@@ -297,6 +411,35 @@ mod tests {
         assert_eq!(p.at(-1, 0), img.get(1, 0));
         assert_eq!(p.at(10, 7), img.get(8, 7));
         assert_eq!(p.at(3, -2), img.get(3, 2));
+    }
+
+    #[test]
+    fn rebuild_reuses_buffers_and_equals_new() {
+        let img =
+            |w, h, k| GrayImage::from_fn(w, h, |x, y| ((x * 31 + y * 17 + k * x * y) % 256) as u8);
+        let mut p = KltPyramid::new(&img(100, 60, 1), 2, 12, true);
+        for (w, h, k, d) in [
+            (100, 60, 2, true),
+            (81, 47, 3, true),
+            (100, 60, 4, false),
+            (100, 60, 5, true),
+        ] {
+            let i = img(w, h, k);
+            p.rebuild(&i, 2, 12, d);
+            let q = KltPyramid::new(&i, 2, 12, d);
+            assert_eq!(p.levels.len(), q.levels.len());
+            for (a, b) in p.levels.iter().zip(&q.levels) {
+                assert_eq!(
+                    (a.img.width, a.img.height, a.img.stride),
+                    (b.img.width, b.img.height, b.img.stride)
+                );
+                assert_eq!(a.img.data, b.img.data);
+                assert_eq!(
+                    a.deriv.as_ref().map(|d| &d.data),
+                    b.deriv.as_ref().map(|d| &d.data)
+                );
+            }
+        }
     }
 
     #[test]

@@ -122,6 +122,8 @@ pub struct FeatureTracker {
     cam: AnyCamera,
     params: TrackerParams,
     prev: Option<KltPyramid>,
+    /// The pyramid before `prev`, kept so that its buffers are reused for the next image.
+    spare: Option<KltPyramid>,
     tracks: Vec<Track>,
     next_id: u64,
     rng: Rng,
@@ -147,6 +149,7 @@ impl FeatureTracker {
             cam,
             params,
             prev: None,
+            spare: None,
             tracks: Vec::new(),
             next_id: 0,
             rng,
@@ -189,15 +192,19 @@ impl FeatureTracker {
                 want_h: ch,
             });
         }
-        let pyr = KltPyramid::new(
-            img,
-            self.params.klt.max_level,
-            self.params.klt.max_window(),
-            true,
-        );
+        // Built once per image; it is the template pyramid of the next step.
+        let (ml, win) = (self.params.klt.max_level, self.params.klt.max_window());
+        let pyr = match self.spare.take() {
+            Some(mut p) => {
+                p.rebuild(img, ml, win, true);
+                p
+            }
+            None => KltPyramid::new(img, ml, win, true),
+        };
         let mut stats = TrackStats::default();
         if let Some(prev) = self.prev.take() {
             self.track_into(&prev, &pyr, r_c1c0, &mut stats);
+            self.spare = Some(prev);
         } else {
             self.tracks.clear();
         }
