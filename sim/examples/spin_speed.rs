@@ -1,6 +1,6 @@
 //! Timing of the simulator in the relaxed-hover spin after a rotor-2 failure (the benchmark's
 //! scenario), with per-packet sampling statistics. Args: camera ("events" or "frames"), span (ms),
-//! sampling ("adaptive" or "uniform"). Prints wall and CPU time (the machine may be shared).
+//! sampling ("adaptive" or "uniform"), "hover" to hover without a failure instead. Prints wall and CPU time (the machine may be shared).
 use ftq_core::msg::SensorMsg;
 use ftq_sim::dynamics::{paper_primary_axis, relaxed_hover};
 use ftq_sim::world::TextureSpec;
@@ -31,17 +31,27 @@ fn main() {
     let n = paper_primary_axis(&sc.dynamics.vehicle, 2, 0.15);
     let eq = relaxed_hover(&sc.dynamics, 2, n).expect("relaxed hover");
     let mut sim = Simulator::new(&sc).expect("simulator");
-    sim.fail_rotor_now(2).expect("rotor");
+    let hover = args.get(3).map(|s| s.as_str()) == Some("hover");
+    let u = if hover {
+        [sc.dynamics.vehicle.hover_thrust_per_rotor(); 4]
+    } else {
+        eq.thrust
+    };
+    if !hover {
+        sim.fail_rotor_now(2).expect("rotor");
+    }
     let q = UnitQuaternion::rotation_between(&eq.n_B, &Vector3::z())
         .unwrap_or_else(UnitQuaternion::identity);
-    sim.set_initial_state(RigidBodyState {
-        p_BinW: Vector3::new(0.0, 0.0, 2.0),
-        v_BinW: Vector3::zeros(),
-        q_WB: q,
-        omega_B: eq.omega_B,
-        thrust: eq.thrust,
-    })
-    .expect("state");
+    if !hover {
+        sim.set_initial_state(RigidBodyState {
+            p_BinW: Vector3::new(0.0, 0.0, 2.0),
+            v_BinW: Vector3::zeros(),
+            q_WB: q,
+            omega_B: eq.omega_B,
+            thrust: eq.thrust,
+        })
+        .expect("state");
+    }
     let wall = std::time::Instant::now();
     let cpu0 = cpu_s();
     let mut blur_mean = 0.0;
@@ -49,7 +59,7 @@ fn main() {
     let mut t = 0;
     while t < ms * 1_000_000 {
         t += 5_000_000;
-        for m in sim.step(&eq.thrust, t).expect("step") {
+        for m in sim.step(&u, t).expect("step") {
             match m {
                 SensorMsg::Events(p) => {
                     events += p.events.len();
