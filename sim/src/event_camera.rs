@@ -763,6 +763,20 @@ mod tests {
     }
 
     #[test]
+    fn events_do_not_depend_on_the_thread_count() {
+        let on = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| run(EventCameraParams::default(), 50.0, 8.0, 15).0)
+        };
+        let one = on(1);
+        assert!(one.len() > 1000, "{}", one.len());
+        assert_eq!(one, on(3));
+    }
+
+    #[test]
     fn event_count_is_converged_in_the_sampling_rate() {
         let base = EventCameraParams::noise_free();
         let fine = EventCameraParams {
