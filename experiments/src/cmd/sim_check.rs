@@ -72,8 +72,12 @@ pub fn run(a: SimCheckArgs) -> Result<()> {
     let (base, fine) =
         fidelity::event_sampling_check(&tex, a.spin, ms).context("event sampling")?;
     println!("| max motion per sample | samples | events |\n| --- | --- | --- |");
-    println!("| 0.5 px | {} | {} |", base.samples, base.events);
-    println!("| 0.25 px | {} | {} |", fine.samples, fine.events);
+    for r in [&base, &fine] {
+        println!(
+            "| {} px | {} | {} |",
+            r.max_px_per_sample, r.samples, r.events
+        );
+    }
     println!(
         "\nChange when the sampling rate doubles: {:.2} % (must be < 5 %).\n",
         100.0 * (base.events as f64 - fine.events as f64).abs() / fine.events.max(1) as f64

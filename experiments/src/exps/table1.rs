@@ -64,6 +64,11 @@ pub struct Table1 {
     /// Keep the MCAP log of every cell.
     #[arg(long)]
     pub keep_logs: bool,
+    /// Event-camera sampling: largest image motion between two samples (px). Default: the
+    /// simulator's (1 px). 2 px halves the event simulation's cost and changes the event count
+    /// by about 2 % (`ftq sim-check`); it is the same at every illuminance.
+    #[arg(long)]
+    pub event_max_px_per_sample: Option<f64>,
 }
 
 impl Default for Table1 {
@@ -72,6 +77,7 @@ impl Default for Table1 {
             seeds: 3,
             hold_s: 20.0,
             keep_logs: false,
+            event_max_px_per_sample: None,
         }
     }
 }
@@ -107,12 +113,16 @@ impl Experiment for Table1 {
         } else {
             CameraChoice::Frames
         };
-        let sc = scenarios::with_overrides(
+        let mut sc = scenarios::with_overrides(
             scenarios::hover(self.hold_s),
             Some(camera),
             Some(c.env_lux),
             Some(c.seed),
         )?;
+        if let Some(px) = self.event_max_px_per_sample {
+            sc.sensors.event_camera.max_px_per_sample = px;
+            sc.validate()?;
+        }
         let mut o = FlightOptions::new(sc);
         o.estimator = EstimatorMode::Onboard;
         o.estimator_config.vio.events_per_frame = c.events_per_frame;
@@ -180,7 +190,13 @@ impl Experiment for Table1 {
         let md = format!(
             "# Table I: hover RMSE after the rotor failure (ours vs paper)\n\n\
              {n_seeds} seed(s) per cell, mean +- std over the flights that did not crash; a crash is a \
-             position error above 3 m, altitude below 0.1 m or tilt above 80 deg.\n\n{}",
+             position error above 3 m, altitude below 0.1 m or tilt above 80 deg. Hover held {:.0} s \
+             after the 3 s failure transient; event-camera sampling {}.\n\n{}",
+            self.hold_s,
+            self.event_max_px_per_sample
+                .map_or("at the simulator's default".to_string(), |p| format!(
+                    "at {p} px per sample"
+                )),
             markdown_table(&header, &rows)
         );
         write_atomic(&dir.join("table1.md"), md.as_bytes())?;
