@@ -216,8 +216,9 @@ fn tangent_scheme_matches_gtsam_preintegrated_imu_measurements() {
     // between 275 and 300 samples, |theta| from 12.2 to 19.3 rad, past 4 pi) the update
     // J_r^-1(theta) w dt, the covariance (up to 6e6 here) and the bias Jacobians amplify
     // rounding differences of 1e-16 by 1e5..1e10, so two correct implementations drift apart
-    // (ftq vs GTSAM: 1e-10 on Delta R, 6e-10 on the covariance, up to 4e-6 on predict with a
-    // bias correction through the huge bias Jacobian). The 1e-9 requirement is asserted up to
+    // (ftq vs GTSAM at 400 samples: 1e-11 on Delta R, 4e-11 of the largest covariance entry,
+    // 3e-7 on predict with a bias correction through the huge bias Jacobian; ftq writes J_r^-1
+    // without the `1 + cos t` cancellation, which took these from 1e-10, 6e-10 and 4e-6). The 1e-9 requirement is asserted up to
     // 275 samples (1.4 s, |theta| up to 12.2 rad, agreement ~1e-14); all snapshots are printed.
     // The manifold scheme has no such poles and agrees to ~1e-14 over all 400 samples.
     let worst = check_scheme("tangent", Scheme::Tangent, WELL_CONDITIONED);

@@ -261,6 +261,57 @@ pub struct Preintegrated {
     n: usize,
 }
 
+/// Rodrigues' `Exp(theta) = I + A [theta]x + B [theta]x^2` with `A = sin t / t`,
+/// `B = 2 sin^2(t/2) / t^2` (no `1 - cos t` cancellation near multiples of 2 pi).
+pub fn exp_rodrigues(theta: &Vector3<f64>) -> Matrix3<f64> {
+    let t2 = theta.norm_squared();
+    let w = so3::hat(theta);
+    let (a, b) = if t2 < 1e-6 {
+        (1.0 - t2 / 6.0, 0.5 - t2 / 24.0)
+    } else {
+        let t = t2.sqrt();
+        let h = (0.5 * t).sin();
+        (t.sin() / t, 2.0 * h * h / t2)
+    };
+    Matrix3::identity() + a * w + b * w * w
+}
+
+/// `J_r(theta) = I - B [theta]x + C [theta]x^2` with `B = 2 sin^2(t/2) / t^2`,
+/// `C = (1 - sin t / t) / t^2` (the same function as `so3::right_jacobian`, without the
+/// `1 - cos t` cancellation near multiples of 2 pi, the poles of `J_r^-1`).
+pub fn right_jacobian(theta: &Vector3<f64>) -> Matrix3<f64> {
+    let t2 = theta.norm_squared();
+    let w = so3::hat(theta);
+    let (b, c) = if t2 < 1e-6 {
+        (0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+    } else {
+        let t = t2.sqrt();
+        let h = (0.5 * t).sin();
+        (2.0 * h * h / t2, (1.0 - t.sin() / t) / t2)
+    };
+    Matrix3::identity() - b * w + c * w * w
+}
+
+/// `J_r^-1(theta) = I + [theta]x / 2 + D [theta]x^2` with `D = (1 - A / (2 B)) / t^2`,
+/// `A = sin t / t`, `B = 2 sin^2(t/2) / t^2` (`t = |theta|`): the same function as
+/// `so3::right_jacobian_inv`, written without `1 + cos t`, which cancels near odd multiples of
+/// pi (the tangent scheme's theta grows past them when the body spins), so that the rounding
+/// stays relative there (series below t = 1e-3).
+pub fn right_jacobian_inv(theta: &Vector3<f64>) -> Matrix3<f64> {
+    let t2 = theta.norm_squared();
+    let w = so3::hat(theta);
+    let d = if t2 < 1e-6 {
+        1.0 / 12.0 + t2 / 720.0
+    } else {
+        let t = t2.sqrt();
+        let a = t.sin() / t;
+        let h = (0.5 * t).sin();
+        let b = 2.0 * h * h / t2;
+        (1.0 - a / (2.0 * b)) / t2
+    };
+    Matrix3::identity() + 0.5 * w + d * w * w
+}
+
 /// `d (J_r(theta) c) / d theta` (3x3), exact, with series near `theta = 0`.
 pub fn d_right_jacobian_times(theta: &Vector3<f64>, c: &Vector3<f64>) -> Matrix3<f64> {
     let t2 = theta.norm_squared();
@@ -381,7 +432,7 @@ impl Preintegrated {
             Scheme::Tangent => {
                 let mut t = Matrix9::identity();
                 t.fixed_view_mut::<3, 3>(0, 0)
-                    .copy_from(&so3::right_jacobian(&self.theta));
+                    .copy_from(&right_jacobian(&self.theta));
                 t * self.cov * t.transpose()
             }
         }
@@ -413,8 +464,8 @@ impl Preintegrated {
         match self.params.scheme {
             Scheme::Tangent => {
                 let r = self.delta_r; // = Exp(theta)
-                let jr = so3::right_jacobian(&self.theta);
-                let jr_inv = so3::right_jacobian_inv(&self.theta);
+                let jr = right_jacobian(&self.theta);
+                let jr_inv = right_jacobian_inv(&self.theta);
                 let w_t = jr_inv * w;
                 let a_w = r * a;
                 // d(J_r^-1 w)/dtheta = -J_r^-1 d(J_r c)/dtheta at c = J_r^-1 w.
@@ -433,7 +484,7 @@ impl Preintegrated {
                 self.theta += w_t * dt;
                 self.delta_p += self.delta_v * dt + a_w * dt22;
                 self.delta_v += a_w * dt;
-                self.delta_r = so3::exp(&self.theta);
+                self.delta_r = exp_rodrigues(&self.theta);
             }
             Scheme::Manifold => {
                 let r = self.delta_r;
@@ -486,9 +537,9 @@ impl Preintegrated {
         let (delta_r, dr_db) = match self.params.scheme {
             Scheme::Tangent => {
                 let th = self.theta + rows(&self.h_acc, 0) * da + rows(&self.h_gyro, 0) * dg;
-                let jr = so3::right_jacobian(&th);
+                let jr = right_jacobian(&th);
                 (
-                    so3::exp(&th),
+                    exp_rodrigues(&th),
                     join(jr * rows(&self.h_acc, 0), jr * rows(&self.h_gyro, 0)),
                 )
             }

@@ -431,3 +431,33 @@ fn euroc_errors_name_the_problem() {
     assert!(e.to_string().contains("expected 7 fields"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn tangent_scheme_so3_helpers_match_core_and_invert() {
+    // the preintegration's own Exp, J_r and J_r^-1 (cancellation-free forms) against ftq_core's,
+    // including angles near odd multiples of pi and past 2 pi, where the tangent scheme's theta goes
+    let axis = Vector3::new(0.3, -0.5, 0.81).normalize();
+    for t in [
+        1e-5,
+        0.2,
+        2.0,
+        3.0 * std::f64::consts::PI - 1e-4,
+        2.0 * std::f64::consts::PI + 0.3,
+        19.3,
+    ] {
+        let th = axis * t;
+        assert!(
+            (exp_rodrigues(&th) - so3::exp(&th)).norm() < 1e-12,
+            "exp {t}"
+        );
+        assert!(
+            (right_jacobian(&th) - so3::right_jacobian(&th)).norm() < 1e-9,
+            "J_r {t}"
+        );
+        let prod = right_jacobian_inv(&th) * right_jacobian(&th);
+        assert!(
+            (prod - Matrix3::identity()).norm() < 1e-9,
+            "J_r^-1 J_r at {t}: {prod}"
+        );
+    }
+}
