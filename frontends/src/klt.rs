@@ -160,6 +160,8 @@ struct Scratch {
     ival: Vec<i16>,
     dx: Vec<i16>,
     dy: Vec<i16>,
+    /// One row of interpolated, still interleaved `(Ix, Iy)`.
+    row: Vec<i32>,
 }
 
 impl Scratch {
@@ -168,6 +170,7 @@ impl Scratch {
             ival: vec![0; win * win],
             dx: vec![0; win * win],
             dy: vec![0; win * win],
+            row: vec![0; 2 * win],
         }
     }
 }
@@ -331,27 +334,29 @@ fn template_fixed_impl(
         let iv = &mut s.ival[y * win..(y + 1) * win];
         let dxv = &mut s.dx[y * win..(y + 1) * win];
         let dyv = &mut s.dy[y * win..(y + 1) * win];
-        let (mut s11, mut s12, mut s22) = (0i32, 0i32, 0i32);
         for x in 0..win {
-            let ival = (r0[x] as i32 * w00
+            iv[x] = ((r0[x] as i32 * w00
                 + r0[x + 1] as i32 * w01
                 + r1[x] as i32 * w10
                 + r1[x + 1] as i32 * w11
                 + (1 << (W_BITS - 5 - 1)))
-                >> (W_BITS - 5);
-            let ix = (d0[x][0] as i32 * w00
-                + d0[x + 1][0] as i32 * w01
-                + d1[x][0] as i32 * w10
-                + d1[x + 1][0] as i32 * w11
+                >> (W_BITS - 5)) as i16;
+        }
+        // The derivatives on the interleaved `(Ix, Iy)` buffer: entry `j` and `j + 2` are the
+        // same component of neighbouring pixels, so one contiguous loop does both.
+        let (d0, d1) = (d0.as_flattened(), d1.as_flattened());
+        let row = &mut s.row[..2 * win];
+        for j in 0..2 * win {
+            row[j] = (d0[j] as i32 * w00
+                + d0[j + 2] as i32 * w01
+                + d1[j] as i32 * w10
+                + d1[j + 2] as i32 * w11
                 + (1 << (W_BITS - 1)))
                 >> W_BITS;
-            let iy = (d0[x][1] as i32 * w00
-                + d0[x + 1][1] as i32 * w01
-                + d1[x][1] as i32 * w10
-                + d1[x + 1][1] as i32 * w11
-                + (1 << (W_BITS - 1)))
-                >> W_BITS;
-            iv[x] = ival as i16;
+        }
+        let (mut s11, mut s12, mut s22) = (0i32, 0i32, 0i32);
+        for x in 0..win {
+            let (ix, iy) = (row[2 * x], row[2 * x + 1]);
             dxv[x] = ix as i16;
             dyv[x] = iy as i16;
             // |ix|, |iy| <= 4080, so a row of <= 64 products fits in i32.
@@ -535,12 +540,14 @@ fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Sol
             return;
         }
         let (w00, w01, w10, w11) = weights(fx - ifx as f32, fy - ify as f32);
-        let mut e = 0.0f32;
+        // Exact integer sum (OpenCV accumulates the same terms in f32).
+        let mut e = 0i64;
         for y in 0..win {
             let base = img_j.index(ifx as isize, ify as isize + y as isize);
             let r0 = &img_j.data[base..base + win + 1];
             let r1 = &img_j.data[base + sj..base + sj + win + 1];
             let iv = &s.ival[y * win..(y + 1) * win];
+            let mut row_e = 0i32;
             for x in 0..win {
                 let jv = (r0[x] as i32 * w00
                     + r0[x + 1] as i32 * w01
@@ -548,10 +555,11 @@ fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Sol
                     + r1[x + 1] as i32 * w11
                     + (1 << (W_BITS - 5 - 1)))
                     >> (W_BITS - 5);
-                e += ((jv - iv[x] as i32) as f32).abs();
+                row_e += (jv - iv[x] as i32).abs();
             }
+            e += row_e as i64;
         }
-        res.err = e / (32 * win * win) as f32;
+        res.err = e as f32 / (32 * win * win) as f32;
     }
 }
 
