@@ -19,7 +19,7 @@
 //! RMS of `E` over pixels that received votes. Without compensation every event votes at its
 //! own pixel.
 //!
-//! Speed (the events are processed in time-ordered blocks of at most 64, structure of arrays,
+//! Speed (the events are processed in time-ordered blocks of at most 256, structure of arrays,
 //! with an AVX2 build of the block loops when the CPU has it):
 //! - bearings come from a per-pixel table (`(x/z, y/z)` of `pi^-1`; unprojection is iterative);
 //! - per block one rotation `R_b = Exp(omega (t_b - t_ref))` at the block's middle time; an
@@ -412,7 +412,7 @@ impl EventFrameBuilder {
 }
 
 /// Events per block of the fast warp.
-const BLOCK: usize = 64;
+const BLOCK: usize = 256;
 /// Largest rotation (rad) between an event and its block's reference time: the second-order
 /// expansion of `Exp(omega d)` then errs by at most `(5e-3)^3 / 6 = 2e-8` rad.
 const BLOCK_HALF_ANGLE: f64 = 5e-3;
