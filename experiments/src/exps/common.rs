@@ -3,6 +3,7 @@
 use crate::cmd::fly::write_outputs;
 use crate::flight::{FlightOptions, FlightSummary, fly};
 use anyhow::Result;
+use ftq_sim::scenario::Scenario;
 use std::path::Path;
 
 /// Fly one cell and keep its outputs (summary, trajectory, plots; the log when asked) in
@@ -19,6 +20,17 @@ pub fn fly_cell(
     let (summary, record) = fly(&opts)?;
     write_outputs(&summary, &record, &out)?;
     Ok(summary)
+}
+
+/// Set the event camera's sampling step (largest image motion between two samples, px) when
+/// asked; the scenario is validated again. The step is a numerical setting of the simulation,
+/// the same at every illuminance.
+pub fn set_event_sampling(sc: &mut Scenario, max_px_per_sample: Option<f64>) -> Result<()> {
+    if let Some(px) = max_px_per_sample {
+        sc.sensors.event_camera.max_px_per_sample = px;
+        sc.validate()?;
+    }
+    Ok(())
 }
 
 /// Mean and (population) standard deviation; NaN for no values.

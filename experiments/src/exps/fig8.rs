@@ -25,6 +25,9 @@ pub struct Fig8 {
     pub seeds: u64,
     #[arg(long, default_value_t = 500.0)]
     pub lux: f64,
+    /// Event-camera sampling step (px per sample; default: the simulator's 1 px).
+    #[arg(long)]
+    pub event_max_px_per_sample: Option<f64>,
 }
 
 impl Default for Fig8 {
@@ -32,6 +35,7 @@ impl Default for Fig8 {
         Fig8 {
             seeds: 1,
             lux: 500.0,
+            event_max_px_per_sample: None,
         }
     }
 }
@@ -90,12 +94,13 @@ impl Experiment for Fig8 {
         } else {
             CameraChoice::Frames
         };
-        let sc = scenarios::with_overrides(
+        let mut sc = scenarios::with_overrides(
             scenarios::square(),
             Some(cam),
             Some(self.lux),
             Some(c.seed),
         )?;
+        super::common::set_event_sampling(&mut sc, self.event_max_px_per_sample)?;
         let mut o = FlightOptions::new(sc);
         o.estimator = EstimatorMode::Onboard;
         fly_cell(o, dir, &tag(c), false)

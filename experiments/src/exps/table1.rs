@@ -8,7 +8,7 @@
 //! as the paper configured it (a front-end setting of the protocol, listed in the table). Nothing
 //! else depends on the lux value: whether a cell flies comes out of the sensor physics.
 
-use super::common::{csv_table, fly_cell, markdown_table, mean_std, rmse_cell};
+use super::common::{csv_table, fly_cell, markdown_table, mean_std, rmse_cell, set_event_sampling};
 use crate::flight::{EstimatorMode, FlightOptions, FlightSummary};
 use crate::scenarios;
 use crate::sweep::{CellResult, Experiment, write_atomic};
@@ -119,10 +119,7 @@ impl Experiment for Table1 {
             Some(c.env_lux),
             Some(c.seed),
         )?;
-        if let Some(px) = self.event_max_px_per_sample {
-            sc.sensors.event_camera.max_px_per_sample = px;
-            sc.validate()?;
-        }
+        set_event_sampling(&mut sc, self.event_max_px_per_sample)?;
         let mut o = FlightOptions::new(sc);
         o.estimator = EstimatorMode::Onboard;
         o.estimator_config.vio.events_per_frame = c.events_per_frame;
