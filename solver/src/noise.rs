@@ -8,10 +8,12 @@
 //! A [`RobustKernel`] `rho(s)` of the squared whitened norm `s = |e|^2` changes the cost to
 //! `0.5 rho(s)`. The engine applies it with the Triggs correction (as Ceres does): with
 //! `rho'`, `rho''` at `s`, let `alpha` solve `0.5 alpha^2 - alpha - 2 s rho''/rho' / 2 = 0`
-//! i.e. `alpha = 1 - sqrt(1 + 2 s rho''/rho')` (0 when that is not real or `rho'' = 0`); then
+//! i.e. `alpha = 1 - sqrt(1 + 2 s rho''/rho')`, used only where `rho'' > 0` (Ceres' rule: where
+//! `rho'' <= 0`, e.g. Huber beyond its scale where `1 + 2 s rho''/rho'` is exactly 0, `alpha = 0`,
+//! since the full correction would divide by rounding noise); then
 //! `e~ = sqrt(rho') / (1 - alpha) e` and `J~ = sqrt(rho') (I - alpha e e^T / s) J_w`, so that
 //! `J~^T J~` and `J~^T e~` are the second-order-corrected Gauss-Newton blocks of `0.5 rho(s)`.
-//! With `rho'' = 0` this is the plain IRLS square-root weight `sqrt(rho')`.
+//! With `alpha = 0` this is the plain IRLS square-root weight `sqrt(rho')`.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -182,11 +184,14 @@ impl RobustKernel {
             return rho;
         }
         let sqrt_d1 = d1.sqrt();
-        let disc = 1.0 + 2.0 * s * d2 / d1;
-        let alpha = if d2 == 0.0 || disc <= 0.0 {
+        // Ceres' rule: the second-order term is used only where rho'' > 0. Where rho'' <= 0
+        // (Huber beyond its scale, Cauchy everywhere) the residual and Jacobians are only
+        // rescaled by sqrt(rho'): for Huber `1 + 2 s rho''/rho'` is exactly 0 there, so the
+        // full correction would divide by rounding noise.
+        let alpha = if d2 <= 0.0 {
             0.0
         } else {
-            1.0 - disc.sqrt()
+            1.0 - (1.0 + 2.0 * s * d2 / d1).sqrt()
         };
         for j in jacobians.iter_mut() {
             if alpha != 0.0 {
@@ -204,6 +209,28 @@ impl RobustKernel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn correction_rescales_where_the_kernel_is_concave() {
+        // Huber beyond its scale: rho'' < 0 and 1 + 2 s rho''/rho' = 0 up to rounding; the
+        // residual and Jacobian must be the plain sqrt(rho') rescaling, bounded, for any s.
+        let k = RobustKernel::Huber(1.0);
+        for scale in [3.0, 7.3, 1e3] {
+            let mut e = DVector::from_vec(vec![scale * 0.6, scale * 0.8]);
+            let e0 = e.clone();
+            let mut j = vec![DMatrix::<f64>::identity(2, 2)];
+            k.correct(&mut e, &mut j);
+            let w = k.evaluate(scale * scale)[1].sqrt();
+            assert!((&e - &e0 * w).norm() < 1e-12 * e0.norm(), "{scale}");
+            assert!((&j[0] - DMatrix::<f64>::identity(2, 2) * w).norm() < 1e-12);
+        }
+        // Inside the quadratic zone nothing changes.
+        let mut e = DVector::from_vec(vec![0.3, -0.4]);
+        let e0 = e.clone();
+        let mut j = vec![DMatrix::<f64>::identity(2, 2)];
+        k.correct(&mut e, &mut j);
+        assert!((&e - &e0).norm() < 1e-15);
+    }
 
     #[test]
     fn kernel_derivatives_match_finite_differences() {
