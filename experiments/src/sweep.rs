@@ -85,7 +85,8 @@ impl CellFilter {
                 _ => false,
             },
             Value::String(s) => *s == self.value,
-            other => other.to_string() == self.value,
+            Value::Bool(b) => self.value == if *b { "true" } else { "false" },
+            other => serde_json::to_string(other).is_ok_and(|t| t == self.value),
         })
     }
 }
