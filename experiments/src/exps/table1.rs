@@ -146,10 +146,25 @@ impl Experiment for Table1 {
             "frame exposure: paper / ours",
             "frames RMSE: paper",
             "frames RMSE: ours",
+            "frames estimator error",
             "events per frame",
             "events RMSE: paper",
             "events RMSE: ours",
+            "events estimator error",
         ];
+        // Estimator position error against truth (RMSE over the flight, up to a crash).
+        let ate = |v: &[&FlightSummary]| {
+            let a: Vec<f64> = v
+                .iter()
+                .map(|s| s.ate_m)
+                .filter(|x| x.is_finite())
+                .collect();
+            if a.is_empty() {
+                "-".to_string()
+            } else {
+                format!("{:.2} m", mean_std(&a).0)
+            }
+        };
         let mut rows = Vec::new();
         let mut frames_curve = Vec::new();
         let mut events_curve = Vec::new();
@@ -168,9 +183,11 @@ impl Experiment for Table1 {
                 format!("{exp_ms} ms / {ours_exp}"),
                 paper_rmse(fr),
                 rmse_cell(&f),
+                ate(&f),
                 format!("{epf}"),
                 paper_rmse(ev),
                 rmse_cell(&e),
+                ate(&e),
             ]);
             let flown = |v: &[&FlightSummary]| {
                 let ok: Vec<f64> = v.iter().filter(|s| !s.crashed).map(|s| s.rmse_m).collect();
@@ -183,7 +200,21 @@ impl Experiment for Table1 {
                 events_curve.push((lux.log10(), m));
             }
         }
-        let n_seeds = results.iter().map(|r| r.cell.seed).max().unwrap_or(0);
+        // Flights per (camera, lux) cell: "2" or "1-2" when cells differ.
+        let counts: Vec<usize> = ["frames", "events"]
+            .iter()
+            .flat_map(|cam| LUX.iter().map(move |&lux| pick(cam, lux).len()))
+            .filter(|&n| n > 0)
+            .collect();
+        let (lo, hi) = (
+            counts.iter().copied().min().unwrap_or(0),
+            counts.iter().copied().max().unwrap_or(0),
+        );
+        let n_seeds = if lo == hi {
+            format!("{hi}")
+        } else {
+            format!("{lo}-{hi}")
+        };
         let md = format!(
             "# Table I: hover RMSE after the rotor failure (ours vs paper)\n\n\
              {n_seeds} seed(s) per cell, mean +- std over the flights that did not crash; a crash is a \
