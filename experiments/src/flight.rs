@@ -15,7 +15,7 @@
 //!
 //! The failed rotor is declared to the controller when the simulator reports the failure (the
 //! scenario's knowledge, as in the paper). The flight ends at the scenario's duration or at a
-//! crash: position error to the reference above [`FlightOptions::crash_error_m`] (3 m), altitude
+//! crash: position error to the reference the controller tracks above [`FlightOptions::crash_error_m`] (3 m), altitude
 //! below 0.1 m once airborne, tilt above 80 degrees, or a ground impact reported by the
 //! simulator. Metrics are computed on the truth the simulator logs:
 //!
@@ -325,9 +325,18 @@ pub fn fly(opts: &FlightOptions) -> Result<(FlightSummary, FlightRecord)> {
                 .context("writing the log")?;
         }
 
-        // Metrics and crash checks on the truth.
+        // Metrics and crash checks on the truth: the RMSE is to the scenario's (stepped)
+        // setpoints, the crash check to the reference the controller tracks (its sigmoid
+        // transition through a step, when the filter is on), so that a setpoint step longer
+        // than the crash distance is not a crash by itself.
         let p = last_gt.p_BinW;
         let err = (p - p_ref).norm();
+        let p_tracked = out.diagnostics.p_ref;
+        let tracking_err = if p_tracked.iter().all(|v| v.is_finite()) {
+            (p - p_tracked).norm()
+        } else {
+            err
+        };
         if p.z > 0.3 {
             airborne = true;
         }
@@ -351,9 +360,9 @@ pub fn fly(opts: &FlightOptions) -> Result<(FlightSummary, FlightRecord)> {
         }
         let reason = if let Some(tc) = sim.crashed() {
             Some(format!("ground impact at {:.2} s", ns_to_s(tc)))
-        } else if err > opts.crash_error_m {
+        } else if tracking_err > opts.crash_error_m {
             Some(format!(
-                "position error {err:.2} m > {} m",
+                "position error {tracking_err:.2} m > {} m",
                 opts.crash_error_m
             ))
         } else if airborne && p.z < 0.1 {
