@@ -76,13 +76,11 @@
 
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::fastmath;
-use crate::render::{BodyPose, CameraGeometry, PoseHistory, RayPose, ground_hit};
+use crate::render::{BodyPose, CameraGeometry, PoseHistory, RayPose, TileGrid, ground_hit};
 use crate::world::World;
-use ftq_core::camera::Camera;
 use ftq_core::msg::{CameraInfo, Event};
 use ftq_core::rng::Rng;
 use ftq_core::time::Nanos;
-use nalgebra::{Vector2, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -247,8 +245,6 @@ struct Tile {
     bearings: Vec<[f32; 3]>,
     angles: Vec<f32>,
     rng: Rng,
-    /// Indices of the tile's four corners in the camera's corner grid.
-    corners: [usize; 4],
     /// Stride on the packet's global sample grid and largest corner motion (px), per packet.
     stride: usize,
     motion: f64,
@@ -278,9 +274,8 @@ pub struct EventCamera {
     params: EventCameraParams,
     geom: CameraGeometry,
     tiles: Vec<Tile>,
-    /// Tile-corner grid (image points at pixel edges) and their bearings.
-    corner_px: Vec<Vector2<f64>>,
-    corner_bc: Vec<Option<Vector3<f64>>>,
+    /// The tiling and its corner grid (image points at pixel edges) for the motion estimate.
+    grid: TileGrid,
     drop_rng: Rng,
     /// Origin of the internal clock (ns) and the time of the last sample.
     origin_ns: Option<Nanos>,
@@ -320,26 +315,11 @@ impl EventCamera {
                 .gauss(params.threshold_off, s)
                 .max(0.3 * params.threshold_off) as f32;
         }
-        let ts = params.tile_px;
-        let (ntx, nty) = (w.div_ceil(ts), h.div_ceil(ts));
-        let mut corner_px = Vec::with_capacity((ntx + 1) * (nty + 1));
-        for j in 0..=nty {
-            for i in 0..=ntx {
-                corner_px.push(Vector2::new(
-                    (i * ts).min(w) as f64 - 0.5,
-                    (j * ts).min(h) as f64 - 0.5,
-                ));
-            }
-        }
-        let corner_bc = corner_px
-            .iter()
-            .map(|q| geom.model.unproject(q).map(|b| b.normalize()))
-            .collect();
-        let mut tiles = Vec::with_capacity(ntx * nty);
-        for j in 0..nty {
-            for i in 0..ntx {
-                let (x0, y0) = (i * ts, j * ts);
-                let (tw, th) = (ts.min(w - x0), ts.min(h - y0));
+        let grid = TileGrid::new(&geom, params.tile_px);
+        let mut tiles = Vec::with_capacity(grid.len());
+        for j in 0..grid.nty {
+            for i in 0..grid.ntx {
+                let (x0, y0, tw, th) = grid.rect(&geom, i, j);
                 let mut t = Tile {
                     x0,
                     y0,
@@ -348,12 +328,6 @@ impl EventCamera {
                     bearings: Vec::with_capacity(tw * th),
                     angles: Vec::with_capacity(tw * th),
                     rng: rng.fork(1000 + tiles.len() as u64),
-                    corners: [
-                        j * (ntx + 1) + i,
-                        j * (ntx + 1) + i + 1,
-                        (j + 1) * (ntx + 1) + i,
-                        (j + 1) * (ntx + 1) + i + 1,
-                    ],
                     stride: 1,
                     motion: 0.0,
                 };
@@ -373,8 +347,7 @@ impl EventCamera {
             params,
             geom,
             tiles,
-            corner_px,
-            corner_bc,
+            grid,
             origin_ns: None,
             last_ns: 0,
             last_stats: PacketStats::default(),
@@ -481,19 +454,14 @@ impl EventCamera {
         // pixels (the global bound) and at every tile corner.
         let adaptive = self.params.sampling == Sampling::Adaptive;
         let mut motion = 0.0;
-        let mut corner_motion = vec![0.0; self.corner_px.len()];
+        let mut corner_motion = self.grid.corner_acc();
         let mut prev = pose_start;
         for t in history.times_between(t0, t_ns).chain(std::iter::once(t_ns)) {
             let p = history.at(t).unwrap_or(pose_end);
             motion += self.geom.probe_motion(&prev, &p);
             if adaptive {
-                self.geom.points_motion(
-                    &self.corner_px,
-                    &self.corner_bc,
-                    &prev,
-                    &p,
-                    &mut corner_motion,
-                );
+                self.grid
+                    .accumulate_motion(&self.geom, &prev, &p, &mut corner_motion);
             }
             prev = p;
         }
@@ -510,13 +478,14 @@ impl EventCamera {
         // `floor(n / n_t)`-th (never coarser than its need, at most 1/GRID finer).
         let n = GRID * n_probe;
         let mut pixel_samples = 0usize;
-        for tile in self.tiles.iter_mut() {
+        let tile_motion = if adaptive {
+            self.grid.tile_max(&corner_motion)
+        } else {
+            Vec::new()
+        };
+        for (k, tile) in self.tiles.iter_mut().enumerate() {
             tile.stride = if adaptive {
-                let m = tile
-                    .corners
-                    .iter()
-                    .map(|&c| corner_motion[c])
-                    .fold(0.0, f64::max);
+                let m = tile_motion[k];
                 tile.motion = m;
                 (n / count(m)).clamp(1, n)
             } else {

@@ -361,25 +361,37 @@ impl TileGrid {
         )
     }
 
-    /// Largest corner motion (px) of every tile (row-major) over `[t0, t1]`, summed over the
-    /// recorded poses inside the interval.
-    pub fn tile_motion(
+    /// Number of tiles.
+    pub fn len(&self) -> usize {
+        self.ntx * self.nty
+    }
+
+    /// True if there are no tiles (never, for a valid camera).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// A zeroed corner-motion accumulator for [`TileGrid::accumulate_motion`].
+    pub fn corner_acc(&self) -> Vec<f64> {
+        vec![0.0; self.corner_px.len()]
+    }
+
+    /// Add the image motion (px) of every tile corner between body poses `a` and `b` to `acc`
+    /// (one step of a trajectory; [`CameraGeometry::points_motion`] at the corners).
+    pub fn accumulate_motion(
         &self,
         geom: &CameraGeometry,
-        history: &PoseHistory,
-        t0: Nanos,
-        t1: Nanos,
-    ) -> Vec<f64> {
-        let mut acc = vec![0.0; self.corner_px.len()];
-        if let Some(mut prev) = history.at(t0) {
-            for t in history.times_between(t0, t1).chain(std::iter::once(t1)) {
-                let p = history.at(t).unwrap_or(prev);
-                geom.points_motion(&self.corner_px, &self.corner_bc, &prev, &p, &mut acc);
-                prev = p;
-            }
-        }
+        a: &BodyPose,
+        b: &BodyPose,
+        acc: &mut [f64],
+    ) {
+        geom.points_motion(&self.corner_px, &self.corner_bc, a, b, acc);
+    }
+
+    /// Largest accumulated motion of each tile's four corners (tiles row-major).
+    pub fn tile_max(&self, acc: &[f64]) -> Vec<f64> {
         let row = self.ntx + 1;
-        let mut out = Vec::with_capacity(self.ntx * self.nty);
+        let mut out = Vec::with_capacity(self.len());
         for j in 0..self.nty {
             for i in 0..self.ntx {
                 let c = j * row + i;
@@ -392,6 +404,26 @@ impl TileGrid {
             }
         }
         out
+    }
+
+    /// Largest corner motion (px) of every tile (row-major) over `[t0, t1]`, summed over the
+    /// recorded poses inside the interval.
+    pub fn tile_motion(
+        &self,
+        geom: &CameraGeometry,
+        history: &PoseHistory,
+        t0: Nanos,
+        t1: Nanos,
+    ) -> Vec<f64> {
+        let mut acc = self.corner_acc();
+        if let Some(mut prev) = history.at(t0) {
+            for t in history.times_between(t0, t1).chain(std::iter::once(t1)) {
+                let p = history.at(t).unwrap_or(prev);
+                self.accumulate_motion(geom, &prev, &p, &mut acc);
+                prev = p;
+            }
+        }
+        self.tile_max(&acc)
     }
 }
 
