@@ -10,6 +10,10 @@
 //!   100-feature KLT;
 //! - `tracker_frame`: the whole `FeatureTracker::process` (pyramid, KLT forward and backward,
 //!   RANSAC, bookkeeping, re-detection when needed).
+//! - `klt_100_warped_rot25deg`: what the estimator's spinning flights cost: the second frame is
+//!   the first rotated by 25 deg about its centre (22 rad/s at 50 Hz), seeds carry that rotation
+//!   as their affine map (the warped template path, not the identity shortcut) and a
+//!   prediction 1 px off.
 //!
 //! Events: 15000 events over 5 ms on the reference cameras, with and without motion
 //! compensation (the plain accumulation is the baseline of the same run).
@@ -125,6 +129,53 @@ fn klt_100_warped(b: divan::Bencher) {
     );
     let params = WarpedParams::default();
     b.bench(|| track_warped(&p0, &p1, divan::black_box(&s), &params).len());
+}
+
+/// `img` rotated by `angle` about its centre (bilinear, border clamped).
+fn rotated(img: &GrayImage, angle: f64) -> GrayImage {
+    let (w, h) = (img.width(), img.height());
+    let (c, s) = (angle.cos(), angle.sin());
+    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    GrayImage::from_fn(w, h, |x, y| {
+        // Inverse map: output pixel -> source pixel.
+        let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+        let sx = (cx + c * dx + s * dy).clamp(0.0, w as f64 - 1.001);
+        let sy = (cy - s * dx + c * dy).clamp(0.0, h as f64 - 1.001);
+        let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
+        let (a, b) = (sx - x0 as f64, sy - y0 as f64);
+        let v = (1.0 - a) * (1.0 - b) * img.get(x0, y0) as f64
+            + a * (1.0 - b) * img.get(x0 + 1, y0) as f64
+            + (1.0 - a) * b * img.get(x0, y0 + 1) as f64
+            + a * b * img.get(x0 + 1, y0 + 1) as f64;
+        v.round() as u8
+    })
+}
+
+#[divan::bench]
+fn klt_100_warped_rot25deg(b: divan::Bencher) {
+    let (i0, _) = frames();
+    let angle = 25f64.to_radians();
+    let i1 = rotated(&i0, angle);
+    let (w, h) = (i0.width() as f32, i0.height() as f32);
+    let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
+    let (c, s) = (angle.cos() as f32, angle.sin() as f32);
+    let seeds: Vec<Seed> = features(&i0)
+        .iter()
+        .map(|p| {
+            let (dx, dy) = (p[0] - cx, p[1] - cy);
+            Seed {
+                prev: *p,
+                predicted: [cx + c * dx - s * dy + 0.8, cy + s * dx + c * dy - 0.6],
+                affine: [[c, -s], [s, c]],
+            }
+        })
+        .collect();
+    let (p0, p1) = (
+        KltPyramid::new(&i0, 1, 24, true),
+        KltPyramid::new(&i1, 1, 24, true),
+    );
+    let params = WarpedParams::default();
+    b.bench(|| track_warped(&p0, &p1, divan::black_box(&seeds), &params).len());
 }
 
 #[divan::bench]

@@ -32,6 +32,22 @@
 
 use crate::pyramid::{KltLevel, KltPyramid, Padded};
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
+/// Whether the hand-written AVX2 kernels may run (cached by the standard library).
+#[inline]
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// Parameters of the OpenCV-compatible tracker (OpenCV's defaults in [`Default`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LkParams {
@@ -162,6 +178,9 @@ struct Scratch {
     dy: Vec<i16>,
     /// One row of interpolated, still interleaved `(Ix, Iy)`.
     row: Vec<i32>,
+    /// Sample positions of one row of the warped template.
+    xs: Vec<f32>,
+    ys: Vec<f32>,
 }
 
 impl Scratch {
@@ -171,6 +190,8 @@ impl Scratch {
             dx: vec![0; win * win],
             dy: vec![0; win * win],
             row: vec![0; 2 * win],
+            xs: vec![0.0; win],
+            ys: vec![0.0; win],
         }
     }
 }
@@ -371,6 +392,71 @@ fn template_fixed_impl(
     (a11, a12, a22)
 }
 
+/// One sample of the warped template at `(sx, sy)`: intensity x 32 and the derivative mapped by
+/// `at = A^-T`, rounded (see [`template_warped`]).
+#[inline(always)]
+fn warped_sample(
+    img: &Padded<u8>,
+    deriv: &Padded<[i16; 2]>,
+    origin: isize,
+    sx: f32,
+    sy: f32,
+    at: &[[f32; 2]; 2],
+) -> (i16, i32, i32) {
+    let stride = img.stride;
+    // Inside the checked parallelogram: |s| < 2^24, so the integer floor is exact.
+    let (fx, fy) = (ifloor(sx) as f32, ifloor(sy) as f32);
+    let (a, b) = (sx - fx, sy - fy);
+    let i = (origin + fy as isize * stride as isize + fx as isize) as usize;
+    let (w00, w01, w10, w11) = ((1.0 - a) * (1.0 - b), a * (1.0 - b), (1.0 - a) * b, a * b);
+    let p = &img.data;
+    let v = w00 * p[i] as f32
+        + w01 * p[i + 1] as f32
+        + w10 * p[i + stride] as f32
+        + w11 * p[i + stride + 1] as f32;
+    let d = &deriv.data;
+    let (d00, d01, d10, d11) = (d[i], d[i + 1], d[i + stride], d[i + stride + 1]);
+    let gx = w00 * d00[0] as f32 + w01 * d01[0] as f32 + w10 * d10[0] as f32 + w11 * d11[0] as f32;
+    let gy = w00 * d00[1] as f32 + w01 * d01[1] as f32 + w10 * d10[1] as f32 + w11 * d11[1] as f32;
+    let ix = ifloor(at[0][0] * gx + at[0][1] * gy + 0.5).clamp(-32767, 32767);
+    let iy = ifloor(at[1][0] * gx + at[1][1] * gy + 0.5).clamp(-32767, 32767);
+    ((v * 32.0 + 0.5) as i16, ix, iy)
+}
+
+/// Whether every sample of a row at `(xs, ys)` reads only inside the image and derivative
+/// buffers as the AVX2 kernel does (4 bytes at the sample and one row down, derivative pairs
+/// at the 2 x 2 neighbourhood). Also rejects non-finite positions.
+#[cfg(target_arch = "x86_64")]
+fn rows_in_buffer(img: &Padded<u8>, deriv: &Padded<[i16; 2]>, xs: &[f32], ys: &[f32]) -> bool {
+    let mm = |v: &[f32]| {
+        v.iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &x| {
+                (lo.min(x), hi.max(x))
+            })
+    };
+    let ((x0, x1), (y0, y1)) = (mm(xs), mm(ys));
+    let lim = (1u64 << 24) as f32;
+    if !(x0 > -lim && y0 > -lim && x1 < lim && y1 < lim) {
+        return false;
+    }
+    let pad = img.pad as i64;
+    let (fx0, fx1, fy0, fy1) = (
+        x0.floor() as i64,
+        x1.floor() as i64,
+        y0.floor() as i64,
+        y1.floor() as i64,
+    );
+    let stride = img.stride as i64;
+    let last = (fy1 + 1 + pad) * stride + fx1 + pad;
+    fx0 >= -pad
+        && fy0 >= -pad
+        && img.stride == deriv.stride
+        && img.pad == deriv.pad
+        && last + 3 < img.data.len() as i64
+        && last + 1 < deriv.data.len() as i64
+        && img.data.len() < (1 << 31)
+}
+
 /// Template of the gyro-aided tracker: the previous image resampled at `u + A^-1 d` for the
 /// window offsets `d` of the *next* image, with gradients `A^-T grad I` (so that the
 /// translation-only solver sees a template aligned with the next image). Values use the same
@@ -382,6 +468,7 @@ fn template_warped(
     a_inv: [[f32; 2]; 2],
     win: usize,
     s: &mut Scratch,
+    simd: bool,
 ) -> Option<(i64, i64, i64)> {
     let img = &prev.img;
     let deriv = prev
@@ -407,45 +494,55 @@ fn template_warped(
     let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
     let stride = img.stride;
     let origin = img.index(0, 0) as isize;
+    let simd = simd && has_avx2();
     for y in 0..win {
         let dy = y as f32 - half;
         let (mut sx, mut sy) = (
             u[0] - a_inv[0][0] * half + a_inv[0][1] * dy,
             u[1] - a_inv[1][0] * half + a_inv[1][1] * dy,
         );
-        let (mut r11, mut r12, mut r22) = (0i64, 0i64, 0i64);
+        // The sample positions of the row, accumulated step by step.
+        let (xs, ys) = (&mut s.xs[..win], &mut s.ys[..win]);
         for x in 0..win {
-            // Inside the checked parallelogram: |s| < 2^24, so the integer floor is exact.
-            let (fx, fy) = (ifloor(sx) as f32, ifloor(sy) as f32);
-            let (a, b) = (sx - fx, sy - fy);
-            let i = (origin + fy as isize * stride as isize + fx as isize) as usize;
-            let (w00, w01, w10, w11) = ((1.0 - a) * (1.0 - b), a * (1.0 - b), (1.0 - a) * b, a * b);
-            let p = &img.data;
-            let v = w00 * p[i] as f32
-                + w01 * p[i + 1] as f32
-                + w10 * p[i + stride] as f32
-                + w11 * p[i + stride + 1] as f32;
-            let d = &deriv.data;
-            let (d00, d01, d10, d11) = (d[i], d[i + 1], d[i + stride], d[i + stride + 1]);
-            let gx = w00 * d00[0] as f32
-                + w01 * d01[0] as f32
-                + w10 * d10[0] as f32
-                + w11 * d11[0] as f32;
-            let gy = w00 * d00[1] as f32
-                + w01 * d01[1] as f32
-                + w10 * d10[1] as f32
-                + w11 * d11[1] as f32;
-            let ix = ifloor(at[0][0] * gx + at[0][1] * gy + 0.5).clamp(-32767, 32767);
-            let iy = ifloor(at[1][0] * gx + at[1][1] * gy + 0.5).clamp(-32767, 32767);
-            let k = y * win + x;
-            s.ival[k] = (v * 32.0 + 0.5) as i16;
-            s.dx[k] = ix as i16;
-            s.dy[k] = iy as i16;
+            xs[x] = sx;
+            ys[x] = sy;
+            sx += a_inv[0][0];
+            sy += a_inv[1][0];
+        }
+        let k = y * win;
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if simd && win >= 8 && rows_in_buffer(img, deriv, xs, ys) {
+            done = win / 8 * 8;
+            // SAFETY: AVX2 is present (`has_avx2`); `rows_in_buffer` checked that every
+            // gathered byte and derivative pair of the row lies inside the buffers.
+            let r = unsafe {
+                avx2::warped_row(
+                    &img.data,
+                    &deriv.data,
+                    origin,
+                    stride,
+                    &xs[..done],
+                    &ys[..done],
+                    at,
+                    &mut s.ival[k..k + done],
+                    &mut s.dx[k..k + done],
+                    &mut s.dy[k..k + done],
+                )
+            };
+            a11 += r.0;
+            a12 += r.1;
+            a22 += r.2;
+        }
+        let (mut r11, mut r12, mut r22) = (0i64, 0i64, 0i64);
+        for x in done..win {
+            let (v, ix, iy) = warped_sample(img, deriv, origin, xs[x], ys[x], &at);
+            s.ival[k + x] = v;
+            s.dx[k + x] = ix as i16;
+            s.dy[k + x] = iy as i16;
             r11 += (ix * ix) as i64;
             r12 += (ix * iy) as i64;
             r22 += (iy * iy) as i64;
-            sx += a_inv[0][0];
-            sy += a_inv[1][0];
         }
         a11 += r11;
         a12 += r12;
@@ -667,6 +764,18 @@ pub fn track_warped(
     seeds: &[Seed],
     params: &WarpedParams,
 ) -> Vec<LkResult> {
+    track_warped_with(prev, next, seeds, params, true)
+}
+
+/// [`track_warped`], with the AVX2 kernels allowed (`simd`, when the CPU has AVX2) or not
+/// (the scalar reference; the results are identical).
+pub(crate) fn track_warped_with(
+    prev: &KltPyramid,
+    next: &KltPyramid,
+    seeds: &[Seed],
+    params: &WarpedParams,
+    simd: bool,
+) -> Vec<LkResult> {
     let max_level = params.max_level.min(prev.max_level()).min(next.max_level());
     let wmax = params.max_window().min(prev.pad).min(next.pad).max(3);
     let mut s = Scratch::new(wmax);
@@ -712,7 +821,7 @@ pub fn track_warped(
                     template_fixed(pl, ipx, ipy, px - ipx as f32, py - ipy as f32, win, &mut s)
                 })
             } else {
-                template_warped(pl, u, a_inv, win, &mut s)
+                template_warped(pl, u, a_inv, win, &mut s, simd)
             };
             let Some(g) = g else {
                 res.ok = false;
@@ -817,6 +926,84 @@ mod tests {
             assert!(r.ok);
             let e = ((r.pos[0] - q[0]).powi(2) + (r.pos[1] - q[1]).powi(2)).sqrt();
             assert!(e < 0.15, "error {e}");
+        }
+    }
+
+    /// Random affine maps around rotations, shears and scalings (some near the image border).
+    fn random_seeds(n: usize, w: f32, h: f32, seed: u64) -> Vec<Seed> {
+        let mut rng = ftq_core::rng::Rng::new(seed);
+        (0..n)
+            .map(|_| {
+                let ang = rng.uniform_range(-0.8, 0.8) as f32;
+                let sc = rng.uniform_range(0.8, 1.25) as f32;
+                let sh = rng.uniform_range(-0.2, 0.2) as f32;
+                let (c, s) = (ang.cos() * sc, ang.sin() * sc);
+                let p = [
+                    rng.uniform_range(-10.0, w as f64 + 10.0) as f32,
+                    rng.uniform_range(-10.0, h as f64 + 10.0) as f32,
+                ];
+                Seed {
+                    prev: p,
+                    predicted: [
+                        p[0] + rng.uniform_range(-3.0, 3.0) as f32,
+                        p[1] + rng.uniform_range(-3.0, 3.0) as f32,
+                    ],
+                    affine: [[c, -s + sh], [s, c]],
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn avx2_templates_equal_scalar_templates() {
+        let i0 = texture(200, 160, (0.0, 0.0), 0.0);
+        let p0 = KltPyramid::new(&i0, 1, 24, true);
+        let mut rng = ftq_core::rng::Rng::new(3);
+        for win in [3usize, 8, 12, 16, 17, 24] {
+            let (mut a, mut b) = (Scratch::new(win), Scratch::new(win));
+            for level in 0..2 {
+                let pl = &p0.levels[level];
+                for _ in 0..200 {
+                    let ang = rng.uniform_range(-1.0, 1.0) as f32;
+                    let (c, s) = (ang.cos(), ang.sin());
+                    let a_inv = [[c, s + 0.1], [-s, c * 1.1]];
+                    let u = [
+                        rng.uniform_range(-30.0, 230.0) as f32,
+                        rng.uniform_range(-30.0, 190.0) as f32,
+                    ];
+                    let ga = template_warped(pl, u, a_inv, win, &mut a, true);
+                    let gb = template_warped(pl, u, a_inv, win, &mut b, false);
+                    assert_eq!(ga, gb, "win {win} u {u:?}");
+                    if ga.is_some() {
+                        let n = win * win;
+                        assert_eq!(a.ival[..n], b.ival[..n]);
+                        assert_eq!(a.dx[..n], b.dx[..n]);
+                        assert_eq!(a.dy[..n], b.dy[..n]);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn avx2_tracking_equals_scalar_tracking() {
+        let i0 = texture(200, 160, (0.0, 0.0), 0.0);
+        let i1 = texture(200, 160, (1.5, -0.7), 0.3);
+        let p0 = KltPyramid::new(&i0, 1, 24, true);
+        let p1 = KltPyramid::new(&i1, 1, 24, true);
+        let seeds = random_seeds(300, 200.0, 160.0, 11);
+        for params in [
+            WarpedParams::default(),
+            WarpedParams {
+                windows: vec![12, 8],
+                max_iters: 8,
+                ..WarpedParams::default()
+            },
+        ] {
+            let a = track_warped_with(&p0, &p1, &seeds, &params, true);
+            let b = track_warped_with(&p0, &p1, &seeds, &params, false);
+            assert!(a.iter().filter(|r| r.ok).count() > 100);
+            assert_eq!(a, b);
         }
     }
 }
