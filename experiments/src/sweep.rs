@@ -92,11 +92,95 @@ impl CellFilter {
 }
 
 /// Has cell `k` of `dir` a stored result without error?
-fn cell_done(dir: &Path, k: usize) -> bool {
-    std::fs::read_to_string(cell_path(dir, k))
+/// Whether cell `k` is stored, finished without error, and is the same cell (`cell`): a stored
+/// result of a different cell list (say another `--seeds`) does not count.
+fn cell_done(dir: &Path, k: usize, cell: &Value) -> bool {
+    read_cell(&cell_path(dir, k))
+        .is_some_and(|r| r.cell == *cell && r.row.is_some() && r.error.is_none())
+}
+
+fn read_cell(path: &Path) -> Option<CellResult<Value, Value>> {
+    std::fs::read_to_string(path)
         .ok()
         .and_then(|t| serde_json::from_str::<CellResult<Value, Value>>(&t).ok())
-        .is_some_and(|r| r.row.is_some() && r.error.is_none())
+}
+
+/// Bring the stored results of `dir` in line with the cell list `cells` before a local run.
+///
+/// The cell list depends on the command line (`--seeds`, ...), so the same cell can have another
+/// index than when it was stored. A finished result whose cell is in the list is re-stored under
+/// that cell's index (so `--resume` keeps it); a stored file whose cell is not the list's cell at
+/// its own index is moved to `cells/stale/` (kept, but no longer merged into the report).
+/// Returns (re-indexed, moved to stale).
+fn reconcile_stored(dir: &Path, cells: &[Value]) -> Result<(usize, usize)> {
+    let cells_dir = dir.join("cells");
+    let Ok(rd) = std::fs::read_dir(&cells_dir) else {
+        return Ok((0, 0));
+    };
+    let mut stored: Vec<(PathBuf, CellResult<Value, Value>)> = Vec::new();
+    for e in rd.filter_map(|e| e.ok()) {
+        let p = e.path();
+        if p.extension().is_some_and(|x| x == "json") {
+            if let Some(r) = read_cell(&p) {
+                stored.push((p, r));
+            }
+        }
+    }
+    stored.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut reindexed = 0;
+    let mut adopted = vec![false; cells.len()];
+    for (k, cell) in cells.iter().enumerate() {
+        if cell_done(dir, k, cell) {
+            adopted[k] = true;
+            continue;
+        }
+        if let Some((_, r)) = stored
+            .iter()
+            .find(|(_, r)| r.cell == *cell && r.row.is_some() && r.error.is_none())
+        {
+            let moved = CellResult {
+                index: k,
+                cell: r.cell.clone(),
+                row: r.row.clone(),
+                error: None,
+            };
+            write_atomic(
+                &cell_path(dir, k),
+                serde_json::to_string_pretty(&moved)?.as_bytes(),
+            )?;
+            adopted[k] = true;
+            reindexed += 1;
+        }
+    }
+    // Every file that is now not the list's cell at its own index is stale.
+    let mut stale = 0;
+    let rd = std::fs::read_dir(&cells_dir)
+        .with_context(|| format!("reading {}", cells_dir.display()))?;
+    for e in rd.filter_map(|e| e.ok()) {
+        let p = e.path();
+        if !p.extension().is_some_and(|x| x == "json") {
+            continue;
+        }
+        let keep = read_cell(&p).is_some_and(|r| {
+            r.index < cells.len() && r.cell == cells[r.index] && p == cell_path(dir, r.index)
+        });
+        if !keep {
+            let stale_dir = cells_dir.join("stale");
+            std::fs::create_dir_all(&stale_dir)
+                .with_context(|| format!("creating {}", stale_dir.display()))?;
+            let name = p.file_name().expect("a file in cells/");
+            let mut to = stale_dir.join(name);
+            let mut n = 1;
+            while to.exists() {
+                to = stale_dir.join(format!("{}.{n}", name.to_string_lossy()));
+                n += 1;
+            }
+            std::fs::rename(&p, &to)
+                .with_context(|| format!("moving {} to {}", p.display(), to.display()))?;
+            stale += 1;
+        }
+    }
+    Ok((reindexed, stale))
 }
 
 /// The indices of the cells the command line asks to run.
@@ -113,7 +197,7 @@ fn selected_cells<C: Serialize>(cells: &[C], args: &SweepArgs, dir: &Path) -> Re
         for f in &filters {
             keep &= f.matches(&v)?;
         }
-        if keep && !(args.resume && cell_done(dir, k)) {
+        if keep && !(args.resume && cell_done(dir, k, &v)) {
             out.push(k);
         }
     }
@@ -264,6 +348,19 @@ pub fn run_sweep<E: Experiment>(exp: &E, args: &SweepArgs) -> Result<PathBuf> {
         return Ok(dir);
     }
 
+    let cell_values: Vec<Value> = cells
+        .iter()
+        .map(serde_json::to_value)
+        .collect::<Result<_, _>>()?;
+    let (reindexed, stale) = reconcile_stored(&dir, &cell_values)?;
+    if (reindexed > 0 || stale > 0) && !args.quiet {
+        eprintln!(
+            "{}: {reindexed} stored cell(s) re-indexed to the current cell list, {stale} stale \
+             file(s) moved to {}",
+            exp.name(),
+            dir.join("cells").join("stale").display()
+        );
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs.unwrap_or(0))
         .build()
@@ -567,6 +664,65 @@ mod tests {
         let sum = std::fs::read_to_string(dir.join("sum.txt")).unwrap();
         // 0 + 1000 (kept marker) + 4 + 9 + 25, cell 4 still fails.
         assert_eq!(sum, "1038");
+    }
+
+    /// `Squares` with another cell list, as a different `--seeds` would give.
+    struct Listed(Vec<(u32, u64)>);
+    impl Experiment for Listed {
+        type Cell = (u32, u64);
+        type Row = serde_json::Map<String, Value>;
+        fn name(&self) -> &'static str {
+            "squares"
+        }
+        fn cells(&self) -> Vec<Self::Cell> {
+            self.0.clone()
+        }
+        fn run_cell(&self, cell: &Self::Cell, dir: &Path) -> Result<Self::Row> {
+            Squares.run_cell(cell, dir)
+        }
+        fn report(&self, results: &[CellResult<Self::Cell, Self::Row>], dir: &Path) -> Result<()> {
+            Squares.report(results, dir)
+        }
+    }
+
+    #[test]
+    fn resume_after_the_cell_list_changed_keeps_results_by_cell_not_index() {
+        let dir = tmpdir("relist");
+        run_sweep(&Squares, &args(&dir)).unwrap();
+        // Mark cell (3, 103), stored at index 3, so we can see whether it is kept or re-run.
+        let marker = CellResult::<(u32, u64), Value> {
+            index: 3,
+            cell: (3, 103),
+            row: Some(serde_json::json!({"square": 1000})),
+            error: None,
+        };
+        write_atomic(
+            &cell_path(&dir, 3),
+            serde_json::to_string(&marker).unwrap().as_bytes(),
+        )
+        .unwrap();
+        let listed = Listed(vec![(5, 105), (3, 103), (1, 101), (7, 107)]);
+        let mut a = args(&dir);
+        a.resume = true;
+        run_sweep(&listed, &a).unwrap();
+        // 25 (re-indexed) + 1000 (the kept marker, now at index 1) + 1 + 49 (new cell).
+        let sum = std::fs::read_to_string(dir.join("sum.txt")).unwrap();
+        assert_eq!(sum, "1075");
+        let r: Vec<CellResult<(u32, u64), Value>> = load_results(&dir).unwrap();
+        let cells: Vec<_> = r.iter().map(|r| (r.index, r.cell)).collect();
+        assert_eq!(
+            cells,
+            vec![(0, (5, 105)), (1, (3, 103)), (2, (1, 101)), (3, (7, 107))]
+        );
+        // The old files that no longer match their index (3, 4 and 5: (3, 103) was copied to
+        // index 1, (5, 105) to index 0, (4, 104) is not in the list) are kept aside, not deleted.
+        let stale = std::fs::read_dir(dir.join("cells").join("stale"))
+            .unwrap()
+            .count();
+        assert_eq!(stale, 3);
+        // Without --resume every cell runs again, and the marker is gone.
+        run_sweep(&listed, &args(&dir)).unwrap();
+        assert_eq!(std::fs::read_to_string(dir.join("sum.txt")).unwrap(), "84");
     }
 
     #[test]
