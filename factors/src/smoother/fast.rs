@@ -49,6 +49,7 @@ use ftq_core::camera::{Camera, Extrinsic};
 use ftq_solver::{KeyId, RobustKernel, SE3, Values, Variable, VectorN};
 use nalgebra::{Matrix3, SMatrix, Vector2, Vector3};
 
+use super::reduced::ReducedCholesky;
 use super::window::NoisyFactor;
 use crate::imu::Preintegrated;
 use crate::imu::factor::imu_residual;
@@ -59,6 +60,8 @@ type M6x3 = SMatrix<f64, 6, 3>;
 type M6 = SMatrix<f64, 6, 6>;
 type V6 = SMatrix<f64, 6, 1>;
 type M15 = SMatrix<f64, 15, 15>;
+type M9 = SMatrix<f64, 9, 9>;
+type M9x24 = SMatrix<f64, 9, 24>;
 
 /// Stopping rules of `ftq_solver::SolverOptions::default()` (the generic path's).
 const FUNCTION_TOLERANCE: f64 = 1e-8;
@@ -71,6 +74,30 @@ pub(super) struct ImuTerm<'a> {
     pub pim: &'a Preintegrated,
     /// Upper-triangular square-root information of the 15-dim residual.
     pub sqrt_info: M15,
+    /// `sqrt_info` split as `diag(W_9, w_b)` when it is block diagonal (the preintegration's
+    /// 9x9 block and the bias random walk's diagonal, as [`crate::ImuFactor::covariance`] builds
+    /// it): then only the 9 preintegration rows have dense Jacobians.
+    split: Option<(M9, [f64; 6])>,
+}
+
+impl<'a> ImuTerm<'a> {
+    pub fn new(frame: usize, pim: &'a Preintegrated, sqrt_info: M15) -> Self {
+        let w = &sqrt_info;
+        // upper-triangular: only W[0..9, 9..15] and the bias block's off-diagonal can break it
+        let block_diagonal = (9..15).all(|c| (0..c).all(|r| w[(r, c)] == 0.0));
+        let split = block_diagonal.then(|| {
+            (
+                w.fixed_view::<9, 9>(0, 0).into_owned(),
+                std::array::from_fn(|k| w[(9 + k, 9 + k)]),
+            )
+        });
+        ImuTerm {
+            frame,
+            pim,
+            sqrt_info,
+            split,
+        }
+    }
 }
 
 /// The window problem for the fast backend.
@@ -169,6 +196,10 @@ pub struct FastWorkspace {
     links: Vec<Link>,
     state: State,
     trial: State,
+    /// Whether every frame-only factor stays within two consecutive frames, so that the reduced
+    /// system has the structure [`super::reduced`] exploits.
+    banded: bool,
+    chol: ReducedCholesky,
 }
 
 /// Robust kernel on a whitened residual `e` (dim R) with Jacobian rows `j` (R x K), in place;
@@ -432,6 +463,67 @@ impl<C: Camera> FastProblem<'_, C> {
         (e, j)
     }
 
+    /// One IMU factor with a block-diagonal square-root information `diag(W_9, w_b)`: the 9
+    /// preintegration rows `W_9 J_9` (columns: pose_i, v_i, b_i, pose_j, v_j) are dense, the 6
+    /// bias random-walk rows are `w_b (b_j - b_i)`. Adds `J^T J` (lower) to `a`, `J^T e` to `g`
+    /// and `|e|^2` to `cost` (the same sums as the general path, without its zero terms).
+    #[allow(clippy::too_many_arguments)]
+    fn imu_block_diagonal(
+        &self,
+        st: &State,
+        t: &ImuTerm<'_>,
+        w9: &M9,
+        wb: &[f64; 6],
+        a: &mut [f64],
+        g: &mut [f64],
+        nf: usize,
+        cost: &mut f64,
+    ) {
+        let (i, k) = (t.frame, t.frame + 1);
+        let (r, js) = imu_residual(
+            t.pim,
+            [&st.poses[i], &st.poses[k]],
+            [&st.vels[i], &st.vels[k]],
+            [&st.biases[i], &st.biases[k]],
+            true,
+        );
+        let js = js.expect("jacobian");
+        let mut j9 = M9x24::zeros();
+        j9.fixed_view_mut::<9, 6>(0, 0)
+            .copy_from(&js[0].fixed_view::<9, 6>(0, 0));
+        j9.fixed_view_mut::<9, 3>(0, 6)
+            .copy_from(&js[1].fixed_view::<9, 3>(0, 0));
+        j9.fixed_view_mut::<9, 6>(0, 9)
+            .copy_from(&js[2].fixed_view::<9, 6>(0, 0));
+        j9.fixed_view_mut::<9, 6>(0, 15)
+            .copy_from(&js[3].fixed_view::<9, 6>(0, 0));
+        j9.fixed_view_mut::<9, 3>(0, 21)
+            .copy_from(&js[4].fixed_view::<9, 3>(0, 0));
+        let wj = w9.upper_triangle() * j9;
+        let e9 = w9.upper_triangle() * r.fixed_rows::<9>(0);
+        let eb: [f64; 6] = std::array::from_fn(|q| wb[q] * r[9 + q]);
+        *cost += e9.norm_squared() + eb.iter().map(|v| v * v).sum::<f64>();
+        let o = 15 * t.frame;
+        for c in 0..24 {
+            let jc = wj.column(c);
+            let col = &mut a[(o + c) * nf + o..(o + c) * nf + o + 24];
+            for (rr, v) in col.iter_mut().enumerate().skip(c) {
+                *v += wj.column(rr).dot(&jc);
+            }
+            g[o + c] += jc.dot(&e9);
+        }
+        // bias rows: d e_b / d b_i = -w_b, d e_b / d b_j = +w_b (columns 9.. and 24..)
+        for q in 0..6 {
+            let w2 = wb[q] * wb[q];
+            let (ci, cj) = (o + 9 + q, o + 24 + q);
+            a[ci * nf + ci] += w2;
+            a[cj * nf + cj] += w2;
+            a[ci * nf + cj] -= w2;
+            g[ci] -= wb[q] * eb[q];
+            g[cj] += wb[q] * eb[q];
+        }
+    }
+
     /// Total cost `1/2 sum rho` at `st`; None when not finite.
     fn cost(&self, st: &State, ws: &FastWorkspace) -> Option<f64> {
         let mut c = 0.0;
@@ -514,18 +606,22 @@ impl<C: Camera> FastProblem<'_, C> {
         }
         // IMU factors: frames i and i + 1 are contiguous (30 columns)
         for t in &self.imu {
-            let (e, j) = self.imu_eval(st, t, true);
-            let j = j.expect("jacobian");
-            cost += e.norm_squared();
             let o = 15 * t.frame;
-            // lower triangle of J^T J and J^T e, as dot products of the 15-row columns
-            for c in 0..30 {
-                let jc = j.column(c);
-                let col = &mut ws.a[(o + c) * nf + o..(o + c) * nf + o + 30];
-                for (r, v) in col.iter_mut().enumerate().skip(c) {
-                    *v += j.column(r).dot(&jc);
+            if let Some((w9, wb)) = &t.split {
+                self.imu_block_diagonal(st, t, w9, wb, &mut ws.a, &mut ws.gf, nf, &mut cost);
+            } else {
+                let (e, j) = self.imu_eval(st, t, true);
+                let j = j.expect("jacobian");
+                cost += e.norm_squared();
+                // lower triangle of J^T J and J^T e, as dot products of the 15-row columns
+                for c in 0..30 {
+                    let jc = j.column(c);
+                    let col = &mut ws.a[(o + c) * nf + o..(o + c) * nf + o + 30];
+                    for (r, v) in col.iter_mut().enumerate().skip(c) {
+                        *v += j.column(r).dot(&jc);
+                    }
+                    ws.gf[o + c] += jc.dot(&e);
                 }
-                ws.gf[o + c] += jc.dot(&e);
             }
             for e in &mut ws.col_end[o..o + 30] {
                 *e = (*e).max(o + 30);
@@ -627,6 +723,13 @@ impl<C: Camera> FastProblem<'_, C> {
     /// not positive definite.
     fn factorize_and_solve(&self, ws: &mut FastWorkspace) -> bool {
         let nf = ws.nf;
+        if ws.banded {
+            if !ws.chol.factor(&ws.s, nf) {
+                return false;
+            }
+            ws.chol.solve(&mut ws.hf_gn);
+            return self.back_substitute(ws);
+        }
         let req = llt::factor::cholesky_in_place_scratch::<f64>(nf, Par::Seq, Default::default());
         let mut mem = MemBuffer::new(req);
         let stack = MemStack::new(&mut mem);
@@ -645,6 +748,11 @@ impl<C: Camera> FastProblem<'_, C> {
         let l = MatRef::from_column_major_slice(&ws.s, nf, nf);
         let rhs = MatMut::from_column_major_slice_mut(&mut ws.hf_gn, nf, 1);
         llt::solve::solve_in_place_with_conj(l, Conj::No, rhs, Par::Seq, stack);
+        self.back_substitute(ws)
+    }
+
+    /// The landmark steps from the frame step `ws.hf_gn`; false when it is not finite.
+    fn back_substitute(&self, ws: &mut FastWorkspace) -> bool {
         if !ws.hf_gn.iter().all(|v| v.is_finite()) {
             return false;
         }
@@ -713,6 +821,14 @@ impl<C: Camera> FastProblem<'_, C> {
             v.resize(nl, Vector3::zeros());
         }
         self.build_links(ws);
+        ws.banded = self.frame_factors.iter().all(|(f, _)| {
+            let frames = f
+                .keys()
+                .iter()
+                .filter_map(|k| self.offset_of(*k).map(|o| o / 15));
+            let (lo, hi) = frames.fold((usize::MAX, 0), |(lo, hi), f| (lo.min(f), hi.max(f)));
+            hi <= lo.saturating_add(1)
+        });
         ws.b.resize(ws.links.len(), M6x3::zeros());
         let st = &mut ws.state;
         st.poses.clear();

@@ -59,6 +59,7 @@
 pub mod config;
 pub mod fast;
 pub mod marginal;
+mod reduced;
 mod window;
 
 #[cfg(test)]

@@ -719,11 +719,11 @@ impl<C: Camera + 'static> Smoother<C> {
             let mut imu = Vec::with_capacity(self.frames.len());
             for (w, a) in self.frames.iter().enumerate().take(self.frames.len() - 1) {
                 if let Some(seg) = &a.to_next {
-                    imu.push(ImuTerm {
-                        frame: w,
-                        pim: seg.preintegrated(),
-                        sqrt_info: seg.sqrt_information()?,
-                    });
+                    imu.push(ImuTerm::new(
+                        w,
+                        seg.preintegrated(),
+                        seg.sqrt_information()?,
+                    ));
                 }
             }
             let problem = FastProblem {
