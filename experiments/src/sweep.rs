@@ -120,10 +120,10 @@ fn reconcile_stored(dir: &Path, cells: &[Value]) -> Result<(usize, usize)> {
     let mut stored: Vec<(PathBuf, CellResult<Value, Value>)> = Vec::new();
     for e in rd.filter_map(|e| e.ok()) {
         let p = e.path();
-        if p.extension().is_some_and(|x| x == "json") {
-            if let Some(r) = read_cell(&p) {
-                stored.push((p, r));
-            }
+        if p.extension().is_some_and(|x| x == "json")
+            && let Some(r) = read_cell(&p)
+        {
+            stored.push((p, r));
         }
     }
     stored.sort_by(|a, b| a.0.cmp(&b.0));
@@ -158,7 +158,7 @@ fn reconcile_stored(dir: &Path, cells: &[Value]) -> Result<(usize, usize)> {
         .with_context(|| format!("reading {}", cells_dir.display()))?;
     for e in rd.filter_map(|e| e.ok()) {
         let p = e.path();
-        if !p.extension().is_some_and(|x| x == "json") {
+        if p.extension().is_none_or(|x| x != "json") {
             continue;
         }
         let keep = read_cell(&p).is_some_and(|r| {
