@@ -125,6 +125,18 @@ pub fn track(
     init: Option<&[[f32; 2]]>,
     params: &LkParams,
 ) -> Vec<LkResult> {
+    track_with(prev, next, prev_pts, init, params, true)
+}
+
+/// [`track`] with the AVX2 kernels allowed (`simd`) or not (identical results).
+pub(crate) fn track_with(
+    prev: &KltPyramid,
+    next: &KltPyramid,
+    prev_pts: &[[f32; 2]],
+    init: Option<&[[f32; 2]]>,
+    params: &LkParams,
+    simd: bool,
+) -> Vec<LkResult> {
     let win = params.window.clamp(3, prev.pad.min(next.pad));
     let max_level = params.max_level.min(prev.max_level()).min(next.max_level());
     let max_iters = params.max_iters.min(100);
@@ -164,6 +176,7 @@ pub fn track(
                 eps2,
                 params.min_eig_threshold,
                 &mut scratch,
+                simd,
             );
         }
     }
@@ -197,8 +210,9 @@ impl Scratch {
 }
 
 /// `sum_x (J(x) - I(x)) * (Ix, Iy)` over one window row, with `J` sampled by fixed-point
-/// bilinear weights from rows `r0, r1` (length `n + 1`). Partial sums of 32 columns stay in
-/// `i32` (`|diff| <= 8160`, `|Ix| <= 4080`), which lets the compiler vectorise the loop.
+/// bilinear weights from rows `r0, r1` (length `n + 1`). Exact: `|J - I| <= 8161` and
+/// `|Ix|, |Iy| <= 32767` (the warped template clamps there), so partial sums of 8 columns fit
+/// `i32`, which lets the compiler vectorise the loop.
 #[inline(always)]
 fn row_residual(
     r0: &[u8],
@@ -214,7 +228,7 @@ fn row_residual(
     let (mut s1, mut s2) = (0i64, 0i64);
     let mut c = 0;
     while c < n {
-        let e = (c + 32).min(n);
+        let e = (c + 8).min(n);
         let (mut a, mut b) = (0i32, 0i32);
         for x in c..e {
             let jv = (r0a[x] as i32 * w.0
@@ -234,6 +248,7 @@ fn row_residual(
     (s1, s2)
 }
 
+/// The residual sums of one iteration (scalar reference).
 #[inline(always)]
 fn residual_impl(
     img_j: &Padded<u8>,
@@ -257,21 +272,8 @@ fn residual_impl(
     (b1, b2)
 }
 
-/// AVX2 build of [`residual_impl`] (selected at run time).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn residual_avx2(
-    img_j: &Padded<u8>,
-    inx: i32,
-    iny: i32,
-    win: usize,
-    w: (i32, i32, i32, i32),
-    s: &Scratch,
-) -> (i64, i64) {
-    residual_impl(img_j, inx, iny, win, w, s)
-}
-
-/// The residual sums of one iteration, with the fastest code path the CPU supports.
+/// The residual sums of one iteration for the window with top-left corner `(inx, iny)` (inside
+/// the padded image), with the AVX2 kernel when allowed and available (identical sums).
 #[inline]
 fn residual(
     img_j: &Padded<u8>,
@@ -280,20 +282,80 @@ fn residual(
     win: usize,
     w: (i32, i32, i32, i32),
     s: &Scratch,
+    simd: bool,
 ) -> (i64, i64) {
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
-            return unsafe { residual_avx2(img_j, inx, iny, win, w, s) };
-        }
+    if simd && has_avx2() {
+        let base = img_j.index(inx as isize, iny as isize);
+        let n = win * win;
+        assert!(base + win * img_j.stride + win < img_j.data.len() && s.ival.len() >= n);
+        // SAFETY: AVX2 is present; the window plus one row and column is inside the buffer
+        // (asserted) and the template holds win * win values.
+        return unsafe {
+            avx2::residual(
+                &img_j.data,
+                base,
+                img_j.stride,
+                win,
+                w,
+                &s.ival[..n],
+                &s.dx[..n],
+                &s.dy[..n],
+            )
+        };
     }
+    let _ = simd;
     residual_impl(img_j, inx, iny, win, w, s)
 }
 
+/// `sum |J - I|` over the window with top-left corner `(ifx, ify)` (OpenCV's `err` times
+/// `32 win^2`), exact; AVX2 kernel when allowed and available.
+fn abs_err(
+    img_j: &Padded<u8>,
+    ifx: i32,
+    ify: i32,
+    win: usize,
+    w: (i32, i32, i32, i32),
+    s: &Scratch,
+    simd: bool,
+) -> i64 {
+    let sj = img_j.stride;
+    #[cfg(target_arch = "x86_64")]
+    if simd && has_avx2() {
+        let base = img_j.index(ifx as isize, ify as isize);
+        let n = win * win;
+        assert!(base + win * sj + win < img_j.data.len() && s.ival.len() >= n);
+        // SAFETY: as in `residual`.
+        return unsafe { avx2::abs_err(&img_j.data, base, sj, win, w, &s.ival[..n]) };
+    }
+    let _ = simd;
+    let (w00, w01, w10, w11) = w;
+    let mut e = 0i64;
+    for y in 0..win {
+        let base = img_j.index(ifx as isize, ify as isize + y as isize);
+        let r0 = &img_j.data[base..base + win + 1];
+        let r1 = &img_j.data[base + sj..base + sj + win + 1];
+        let iv = &s.ival[y * win..(y + 1) * win];
+        let mut row_e = 0i32;
+        for x in 0..win {
+            let jv = (r0[x] as i32 * w00
+                + r0[x + 1] as i32 * w01
+                + r1[x] as i32 * w10
+                + r1[x + 1] as i32 * w11
+                + (1 << (W_BITS - 5 - 1)))
+                >> (W_BITS - 5);
+            row_e += (jv - iv[x] as i32).abs();
+        }
+        e += row_e as i64;
+    }
+    e
+}
+
 /// Sample the template window with corner `(ipx + a, ipy + b)` with OpenCV's fixed-point
-/// bilinear weights and return `(A11, A12, A22)` (exact integer sums). Uses an AVX2 build when
-/// the CPU has it.
+/// bilinear weights and return `(A11, A12, A22)` (exact integer sums). With `simd` and AVX2
+/// the whole multiples of 8 columns of every row go through [`avx2::fixed_row`] (identical
+/// values), the rest through the scalar loop.
+#[allow(clippy::too_many_arguments)]
 fn template_fixed(
     prev: &KltLevel,
     ipx: i32,
@@ -302,94 +364,89 @@ fn template_fixed(
     b: f32,
     win: usize,
     s: &mut Scratch,
-) -> (i64, i64, i64) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
-            return unsafe { template_fixed_avx2(prev, ipx, ipy, a, b, win, s) };
-        }
-    }
-    template_fixed_impl(prev, ipx, ipy, a, b, win, s)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn template_fixed_avx2(
-    prev: &KltLevel,
-    ipx: i32,
-    ipy: i32,
-    a: f32,
-    b: f32,
-    win: usize,
-    s: &mut Scratch,
-) -> (i64, i64, i64) {
-    template_fixed_impl(prev, ipx, ipy, a, b, win, s)
-}
-
-#[inline(always)]
-fn template_fixed_impl(
-    prev: &KltLevel,
-    ipx: i32,
-    ipy: i32,
-    a: f32,
-    b: f32,
-    win: usize,
-    s: &mut Scratch,
+    simd: bool,
 ) -> (i64, i64, i64) {
     let img_i: &Padded<u8> = &prev.img;
     let deriv = prev
         .deriv
         .as_ref()
         .expect("the previous pyramid of a tracking step needs derivatives");
-    let (w00, w01, w10, w11) = weights(a, b);
+    let w = weights(a, b);
     let (si, sd) = (img_i.stride, deriv.stride);
+    let simd_cols = if simd && has_avx2() { win / 8 * 8 } else { 0 };
     let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
     for y in 0..win {
         let base = img_i.index(ipx as isize, ipy as isize + y as isize);
         let dbase = deriv.index(ipx as isize, ipy as isize + y as isize);
         let r0 = &img_i.data[base..base + win + 1];
         let r1 = &img_i.data[base + si..base + si + win + 1];
-        let d0 = &deriv.data[dbase..dbase + win + 1];
-        let d1 = &deriv.data[dbase + sd..dbase + sd + win + 1];
-        let iv = &mut s.ival[y * win..(y + 1) * win];
-        let dxv = &mut s.dx[y * win..(y + 1) * win];
-        let dyv = &mut s.dy[y * win..(y + 1) * win];
-        for x in 0..win {
-            iv[x] = ((r0[x] as i32 * w00
-                + r0[x + 1] as i32 * w01
-                + r1[x] as i32 * w10
-                + r1[x + 1] as i32 * w11
-                + (1 << (W_BITS - 5 - 1)))
-                >> (W_BITS - 5)) as i16;
+        let d0 = deriv.data[dbase..dbase + win + 1].as_flattened();
+        let d1 = deriv.data[dbase + sd..dbase + sd + win + 1].as_flattened();
+        let k = y * win..(y + 1) * win;
+        let (iv, dxv, dyv) = (&mut s.ival[k.clone()], &mut s.dx[k.clone()], &mut s.dy[k]);
+        #[cfg(target_arch = "x86_64")]
+        if simd_cols > 0 {
+            // SAFETY: AVX2 is present (`has_avx2`); the kernel itself is safe to call then.
+            let r = unsafe { avx2::fixed_row(r0, r1, d0, d1, simd_cols, w, iv, dxv, dyv) };
+            a11 += r.0;
+            a12 += r.1;
+            a22 += r.2;
         }
-        // The derivatives on the interleaved `(Ix, Iy)` buffer: entry `j` and `j + 2` are the
-        // same component of neighbouring pixels, so one contiguous loop does both.
-        let (d0, d1) = (d0.as_flattened(), d1.as_flattened());
-        let row = &mut s.row[..2 * win];
-        for j in 0..2 * win {
-            row[j] = (d0[j] as i32 * w00
-                + d0[j + 2] as i32 * w01
-                + d1[j] as i32 * w10
-                + d1[j + 2] as i32 * w11
-                + (1 << (W_BITS - 1)))
-                >> W_BITS;
-        }
-        let (mut s11, mut s12, mut s22) = (0i32, 0i32, 0i32);
-        for x in 0..win {
-            let (ix, iy) = (row[2 * x], row[2 * x + 1]);
-            dxv[x] = ix as i16;
-            dyv[x] = iy as i16;
-            // |ix|, |iy| <= 4080, so a row of <= 64 products fits in i32.
-            s11 += ix * ix;
-            s12 += ix * iy;
-            s22 += iy * iy;
-        }
-        a11 += s11 as i64;
-        a12 += s12 as i64;
-        a22 += s22 as i64;
+        let r = fixed_row_scalar(r0, r1, d0, d1, simd_cols, w, iv, dxv, dyv, &mut s.row);
+        a11 += r.0;
+        a12 += r.1;
+        a22 += r.2;
     }
     (a11, a12, a22)
+}
+
+/// Columns `x0..` of one row of the fixed-point template (scalar reference of
+/// [`avx2::fixed_row`]): `r0, r1` image rows and `d0, d1` interleaved derivative rows from the
+/// window's left edge, `iv, dxv, dyv` the template row; `row` is scratch.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn fixed_row_scalar(
+    r0: &[u8],
+    r1: &[u8],
+    d0: &[i16],
+    d1: &[i16],
+    x0: usize,
+    (w00, w01, w10, w11): (i32, i32, i32, i32),
+    iv: &mut [i16],
+    dxv: &mut [i16],
+    dyv: &mut [i16],
+    row: &mut [i32],
+) -> (i64, i64, i64) {
+    let win = iv.len();
+    for x in x0..win {
+        iv[x] = ((r0[x] as i32 * w00
+            + r0[x + 1] as i32 * w01
+            + r1[x] as i32 * w10
+            + r1[x + 1] as i32 * w11
+            + (1 << (W_BITS - 5 - 1)))
+            >> (W_BITS - 5)) as i16;
+    }
+    // The derivatives on the interleaved `(Ix, Iy)` buffer: entry `j` and `j + 2` are the
+    // same component of neighbouring pixels, so one contiguous loop does both.
+    for j in 2 * x0..2 * win {
+        row[j] = (d0[j] as i32 * w00
+            + d0[j + 2] as i32 * w01
+            + d1[j] as i32 * w10
+            + d1[j + 2] as i32 * w11
+            + (1 << (W_BITS - 1)))
+            >> W_BITS;
+    }
+    let (mut s11, mut s12, mut s22) = (0i32, 0i32, 0i32);
+    for x in x0..win {
+        let (ix, iy) = (row[2 * x], row[2 * x + 1]);
+        dxv[x] = ix as i16;
+        dyv[x] = iy as i16;
+        // |ix|, |iy| <= 4080, so a row of <= 64 products fits in i32.
+        s11 += ix * ix;
+        s12 += ix * iy;
+        s22 += iy * iy;
+    }
+    (s11 as i64, s12 as i64, s22 as i64)
 }
 
 /// One sample of the warped template at `(sx, sy)`: intensity x 32 and the derivative mapped by
@@ -554,6 +611,8 @@ fn template_warped(
 /// Solver settings shared by both trackers.
 #[derive(Debug, Clone, Copy)]
 struct Solve {
+    /// Use the AVX2 kernels when the CPU has them.
+    simd: bool,
     level: usize,
     win: usize,
     max_iters: usize,
@@ -565,6 +624,7 @@ struct Solve {
 /// `res.pos` (window centre, level pixels) and `res.ok`.
 fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Solve, s: &Scratch) {
     let Solve {
+        simd,
         level,
         win,
         max_iters,
@@ -589,7 +649,6 @@ fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Sol
     let mut nx = res.pos[0] - half;
     let mut ny = res.pos[1] - half;
     let mut prev_delta = [0.0f32; 2];
-    let sj = img_j.stride;
     for j in 0..max_iters {
         let (inx, iny) = (ifloor(nx), ifloor(ny));
         if !window_ok(inx, iny, img_j.width, img_j.height, win) {
@@ -605,6 +664,7 @@ fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Sol
             win,
             weights(nx - inx as f32, ny - iny as f32),
             s,
+            simd,
         );
         let b1 = b1 as f32 * FLT_SCALE;
         let b2 = b2 as f32 * FLT_SCALE;
@@ -636,26 +696,16 @@ fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Sol
             res.ok = false;
             return;
         }
-        let (w00, w01, w10, w11) = weights(fx - ifx as f32, fy - ify as f32);
         // Exact integer sum (OpenCV accumulates the same terms in f32).
-        let mut e = 0i64;
-        for y in 0..win {
-            let base = img_j.index(ifx as isize, ify as isize + y as isize);
-            let r0 = &img_j.data[base..base + win + 1];
-            let r1 = &img_j.data[base + sj..base + sj + win + 1];
-            let iv = &s.ival[y * win..(y + 1) * win];
-            let mut row_e = 0i32;
-            for x in 0..win {
-                let jv = (r0[x] as i32 * w00
-                    + r0[x + 1] as i32 * w01
-                    + r1[x] as i32 * w10
-                    + r1[x + 1] as i32 * w11
-                    + (1 << (W_BITS - 5 - 1)))
-                    >> (W_BITS - 5);
-                row_e += (jv - iv[x] as i32).abs();
-            }
-            e += row_e as i64;
-        }
+        let e = abs_err(
+            img_j,
+            ifx,
+            ify,
+            win,
+            weights(fx - ifx as f32, fy - ify as f32),
+            s,
+            simd,
+        );
         res.err = e as f32 / (32 * win * win) as f32;
     }
 }
@@ -673,6 +723,7 @@ fn track_level(
     eps2: f64,
     min_eig: f32,
     s: &mut Scratch,
+    simd: bool,
 ) {
     let half = (win as f32 - 1.0) * 0.5;
     let px = prev_pt[0] - half;
@@ -686,12 +737,22 @@ fn track_level(
         }
         return;
     }
-    let g = template_fixed(prev, ipx, ipy, px - ipx as f32, py - ipy as f32, win, s);
+    let g = template_fixed(
+        prev,
+        ipx,
+        ipy,
+        px - ipx as f32,
+        py - ipy as f32,
+        win,
+        s,
+        simd,
+    );
     solve_level(
         next,
         g,
         res,
         Solve {
+            simd,
             level,
             win,
             max_iters,
@@ -818,7 +879,16 @@ pub(crate) fn track_warped_with(
                 let (px, py) = (u[0] - half, u[1] - half);
                 let (ipx, ipy) = (ifloor(px), ifloor(py));
                 window_ok(ipx, ipy, pl.img.width, pl.img.height, win).then(|| {
-                    template_fixed(pl, ipx, ipy, px - ipx as f32, py - ipy as f32, win, &mut s)
+                    template_fixed(
+                        pl,
+                        ipx,
+                        ipy,
+                        px - ipx as f32,
+                        py - ipy as f32,
+                        win,
+                        &mut s,
+                        simd,
+                    )
                 })
             } else {
                 template_warped(pl, u, a_inv, win, &mut s, simd)
@@ -832,6 +902,7 @@ pub(crate) fn track_warped_with(
                 g,
                 &mut res,
                 Solve {
+                    simd,
                     level,
                     win,
                     max_iters: params.max_iters.min(100),
@@ -929,11 +1000,12 @@ mod tests {
         }
     }
 
-    /// Random affine maps around rotations, shears and scalings (some near the image border).
+    /// Random affine maps around rotations, shears and scalings (some near the image border);
+    /// every third one is the identity (the fixed-point template path).
     fn random_seeds(n: usize, w: f32, h: f32, seed: u64) -> Vec<Seed> {
         let mut rng = ftq_core::rng::Rng::new(seed);
         (0..n)
-            .map(|_| {
+            .map(|i| {
                 let ang = rng.uniform_range(-0.8, 0.8) as f32;
                 let sc = rng.uniform_range(0.8, 1.25) as f32;
                 let sh = rng.uniform_range(-0.2, 0.2) as f32;
@@ -948,7 +1020,11 @@ mod tests {
                         p[0] + rng.uniform_range(-3.0, 3.0) as f32,
                         p[1] + rng.uniform_range(-3.0, 3.0) as f32,
                     ],
-                    affine: [[c, -s + sh], [s, c]],
+                    affine: if i % 3 == 0 {
+                        [[1.0, 0.0], [0.0, 1.0]]
+                    } else {
+                        [[c, -s + sh], [s, c]]
+                    },
                 }
             })
             .collect()
@@ -1004,6 +1080,30 @@ mod tests {
             let b = track_warped_with(&p0, &p1, &seeds, &params, false);
             assert!(a.iter().filter(|r| r.ok).count() > 100);
             assert_eq!(a, b);
+        }
+    }
+
+    #[test]
+    fn avx2_opencv_tracker_equals_scalar() {
+        let i0 = texture(200, 160, (0.0, 0.0), 0.0);
+        let i1 = texture(200, 160, (2.3, -1.1), 0.05);
+        let p0 = KltPyramid::new(&i0, 2, 31, true);
+        let p1 = KltPyramid::new(&i1, 2, 31, true);
+        let pts: Vec<[f32; 2]> = random_seeds(300, 200.0, 160.0, 12)
+            .iter()
+            .map(|s| s.prev)
+            .collect();
+        // 16 + 8 columns, 16, 8 + 5 scalar, 3 scalar, 31 = 16 + 8 + 7.
+        for window in [24, 16, 13, 3, 31] {
+            let params = LkParams {
+                window,
+                max_level: 2,
+                ..LkParams::default()
+            };
+            let a = track_with(&p0, &p1, &pts, None, &params, true);
+            let b = track_with(&p0, &p1, &pts, None, &params, false);
+            assert!(a.iter().filter(|r| r.ok).count() > 100, "window {window}");
+            assert_eq!(a, b, "window {window}");
         }
     }
 }

@@ -165,3 +165,367 @@ pub(super) unsafe fn warped_row(
     }
     (hsum_i64(s11), hsum_i64(s12), hsum_i64(s22))
 }
+
+/// Broadcast the `i16` pair `(lo, hi)` to every 32-bit lane (the operand of `madd` against
+/// interleaved `(p[x], p[x + 1])`).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn pair(lo: i32, hi: i32) -> __m256i {
+    _mm256_set1_epi32(((hi as u32) << 16 | (lo as u32 & 0xffff)) as i32)
+}
+
+/// `J` of 16 window columns starting at `p0` (rows `p0` and `p1`), OpenCV's fixed-point
+/// bilinear interpolation with 5 fractional bits, as 16 `i16` in column order.
+///
+/// # Safety
+/// 17 bytes readable at `p0` and at `p1`.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn interp16(p0: *const u8, p1: *const u8, w01: __m256i, w23: __m256i) -> __m256i {
+    // SAFETY: the caller guarantees 17 readable bytes at p0 and p1.
+    let (a0, a1, b0, b1) = unsafe {
+        (
+            _mm256_cvtepu8_epi16(_mm_loadu_si128(p0 as *const __m128i)),
+            _mm256_cvtepu8_epi16(_mm_loadu_si128(p0.add(1) as *const __m128i)),
+            _mm256_cvtepu8_epi16(_mm_loadu_si128(p1 as *const __m128i)),
+            _mm256_cvtepu8_epi16(_mm_loadu_si128(p1.add(1) as *const __m128i)),
+        )
+    };
+    let round = _mm256_set1_epi32(1 << (super::W_BITS - 5 - 1));
+    // unpacklo/hi interleave within 128-bit lanes (columns 0-3 | 8-11 and 4-7 | 12-15);
+    // packs_epi32 undoes exactly that split, so the result is in column order.
+    let lo = _mm256_add_epi32(
+        _mm256_madd_epi16(_mm256_unpacklo_epi16(a0, a1), w01),
+        _mm256_madd_epi16(_mm256_unpacklo_epi16(b0, b1), w23),
+    );
+    let hi = _mm256_add_epi32(
+        _mm256_madd_epi16(_mm256_unpackhi_epi16(a0, a1), w01),
+        _mm256_madd_epi16(_mm256_unpackhi_epi16(b0, b1), w23),
+    );
+    let sh = |v: __m256i| _mm256_srai_epi32::<{ super::W_BITS - 5 }>(_mm256_add_epi32(v, round));
+    _mm256_packs_epi32(sh(lo), sh(hi))
+}
+
+/// The 8-column form of [`interp16`] (9 bytes readable at `p0` and `p1`).
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn interp8(p0: *const u8, p1: *const u8, w01: __m256i, w23: __m256i) -> __m128i {
+    // SAFETY: the caller guarantees 9 readable bytes at p0 and p1.
+    let (a0, a1, b0, b1) = unsafe {
+        (
+            _mm_cvtepu8_epi16(_mm_loadl_epi64(p0 as *const __m128i)),
+            _mm_cvtepu8_epi16(_mm_loadl_epi64(p0.add(1) as *const __m128i)),
+            _mm_cvtepu8_epi16(_mm_loadl_epi64(p1 as *const __m128i)),
+            _mm_cvtepu8_epi16(_mm_loadl_epi64(p1.add(1) as *const __m128i)),
+        )
+    };
+    let (w01, w23) = (_mm256_castsi256_si128(w01), _mm256_castsi256_si128(w23));
+    let round = _mm_set1_epi32(1 << (super::W_BITS - 5 - 1));
+    let lo = _mm_add_epi32(
+        _mm_madd_epi16(_mm_unpacklo_epi16(a0, a1), w01),
+        _mm_madd_epi16(_mm_unpacklo_epi16(b0, b1), w23),
+    );
+    let hi = _mm_add_epi32(
+        _mm_madd_epi16(_mm_unpackhi_epi16(a0, a1), w01),
+        _mm_madd_epi16(_mm_unpackhi_epi16(b0, b1), w23),
+    );
+    let sh = |v: __m128i| _mm_srai_epi32::<{ super::W_BITS - 5 }>(_mm_add_epi32(v, round));
+    _mm_packs_epi32(sh(lo), sh(hi))
+}
+
+/// Add the `i32` lanes of `v` to the `i64` accumulator `acc`.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn widen_add(acc: __m256i, v: __m256i) -> __m256i {
+    let lo = _mm256_cvtepi32_epi64(_mm256_castsi256_si128(v));
+    let hi = _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(v));
+    _mm256_add_epi64(acc, _mm256_add_epi64(lo, hi))
+}
+
+/// `sum (J - I) * (Ix, Iy)` over the window whose top-left sample is `img[base]` (the scalar
+/// `super::residual_impl`), with the template `iv, dx, dy` (row-major, `win` per row).
+///
+/// Exactness: `|J - I| <= 8161` and `|Ix|, |Iy| <= 32767`, so a lane of 8 products stays below
+/// `2^31`; the `i32` lanes are flushed into `i64` before they hold more than 8.
+///
+/// # Safety
+/// `base + win * stride + win < img.len()` (the window and one more row and column) and
+/// `iv, dx, dy` hold `win * win` values.
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn residual(
+    img: &[u8],
+    base: usize,
+    stride: usize,
+    win: usize,
+    w: (i32, i32, i32, i32),
+    iv: &[i16],
+    dx: &[i16],
+    dy: &[i16],
+) -> (i64, i64) {
+    debug_assert!(base + win * stride + win < img.len() && iv.len() >= win * win);
+    let (w01, w23) = (pair(w.0, w.1), pair(w.2, w.3));
+    let (mut acc1, mut acc2) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+    let (mut t1, mut t2) = (0i64, 0i64);
+    let p = img.as_ptr();
+    for y in 0..win {
+        // SAFETY: rows y and y + 1 of the window, columns 0..=win, are inside img.
+        let (r0, r1) = unsafe { (p.add(base + y * stride), p.add(base + (y + 1) * stride)) };
+        let k = y * win;
+        let (mut s1, mut s2) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+        let mut products = 0;
+        let mut x = 0;
+        while x + 16 <= win {
+            if products + 2 > 8 {
+                acc1 = widen_add(acc1, s1);
+                acc2 = widen_add(acc2, s2);
+                (s1, s2, products) = (_mm256_setzero_si256(), _mm256_setzero_si256(), 0);
+            }
+            // SAFETY: x + 16 <= win: 17 bytes of each row, 16 template values.
+            unsafe {
+                let j = interp16(r0.add(x), r1.add(x), w01, w23);
+                let d = _mm256_sub_epi16(j, _mm256_loadu_si256(iv.as_ptr().add(k + x) as _));
+                s1 = _mm256_add_epi32(
+                    s1,
+                    _mm256_madd_epi16(d, _mm256_loadu_si256(dx.as_ptr().add(k + x) as _)),
+                );
+                s2 = _mm256_add_epi32(
+                    s2,
+                    _mm256_madd_epi16(d, _mm256_loadu_si256(dy.as_ptr().add(k + x) as _)),
+                );
+            }
+            products += 2;
+            x += 16;
+        }
+        if x + 8 <= win {
+            if products + 2 > 8 {
+                acc1 = widen_add(acc1, s1);
+                acc2 = widen_add(acc2, s2);
+                (s1, s2) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+            }
+            // SAFETY: x + 8 <= win: 9 bytes of each row, 8 template values.
+            unsafe {
+                let j = interp8(r0.add(x), r1.add(x), w01, w23);
+                let d = _mm_sub_epi16(j, _mm_loadu_si128(iv.as_ptr().add(k + x) as _));
+                let m1 = _mm_madd_epi16(d, _mm_loadu_si128(dx.as_ptr().add(k + x) as _));
+                let m2 = _mm_madd_epi16(d, _mm_loadu_si128(dy.as_ptr().add(k + x) as _));
+                s1 = _mm256_add_epi32(s1, _mm256_zextsi128_si256(m1));
+                s2 = _mm256_add_epi32(s2, _mm256_zextsi128_si256(m2));
+            }
+            x += 8;
+        }
+        acc1 = widen_add(acc1, s1);
+        acc2 = widen_add(acc2, s2);
+        // Scalar tail (win not a multiple of 8).
+        // SAFETY: columns x..=win of rows y, y + 1 are inside img (see above).
+        let (q0, q1) = unsafe {
+            (
+                std::slice::from_raw_parts(r0, win + 1),
+                std::slice::from_raw_parts(r1, win + 1),
+            )
+        };
+        for c in x..win {
+            let jv = (q0[c] as i32 * w.0
+                + q0[c + 1] as i32 * w.1
+                + q1[c] as i32 * w.2
+                + q1[c + 1] as i32 * w.3
+                + (1 << (super::W_BITS - 5 - 1)))
+                >> (super::W_BITS - 5);
+            let diff = (jv - iv[k + c] as i32) as i64;
+            t1 += diff * dx[k + c] as i64;
+            t2 += diff * dy[k + c] as i64;
+        }
+    }
+    (hsum_i64(acc1) + t1, hsum_i64(acc2) + t2)
+}
+
+/// `sum |J - I|` over the window (the final residual of `super::solve_level`); same layout and
+/// safety contract as [`residual`].
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn abs_err(
+    img: &[u8],
+    base: usize,
+    stride: usize,
+    win: usize,
+    w: (i32, i32, i32, i32),
+    iv: &[i16],
+) -> i64 {
+    debug_assert!(base + win * stride + win < img.len() && iv.len() >= win * win);
+    let (w01, w23) = (pair(w.0, w.1), pair(w.2, w.3));
+    let ones = _mm256_set1_epi16(1);
+    // |J - I| <= 8161 per column: an i32 lane of a 64 x 64 window stays far below 2^31.
+    let mut acc = _mm256_setzero_si256();
+    let mut tail = 0i64;
+    let p = img.as_ptr();
+    for y in 0..win {
+        // SAFETY: as in `residual`.
+        let (r0, r1) = unsafe { (p.add(base + y * stride), p.add(base + (y + 1) * stride)) };
+        let k = y * win;
+        let mut x = 0;
+        while x + 16 <= win {
+            // SAFETY: as in `residual`.
+            unsafe {
+                let j = interp16(r0.add(x), r1.add(x), w01, w23);
+                let d = _mm256_sub_epi16(j, _mm256_loadu_si256(iv.as_ptr().add(k + x) as _));
+                acc = _mm256_add_epi32(acc, _mm256_madd_epi16(_mm256_abs_epi16(d), ones));
+            }
+            x += 16;
+        }
+        if x + 8 <= win {
+            // SAFETY: as in `residual`.
+            unsafe {
+                let j = interp8(r0.add(x), r1.add(x), w01, w23);
+                let d = _mm_sub_epi16(j, _mm_loadu_si128(iv.as_ptr().add(k + x) as _));
+                let m = _mm_madd_epi16(_mm_abs_epi16(d), _mm256_castsi256_si128(ones));
+                acc = _mm256_add_epi32(acc, _mm256_zextsi128_si256(m));
+            }
+            x += 8;
+        }
+        // SAFETY: as in `residual`.
+        let (q0, q1) = unsafe {
+            (
+                std::slice::from_raw_parts(r0, win + 1),
+                std::slice::from_raw_parts(r1, win + 1),
+            )
+        };
+        for c in x..win {
+            let jv = (q0[c] as i32 * w.0
+                + q0[c + 1] as i32 * w.1
+                + q1[c] as i32 * w.2
+                + q1[c + 1] as i32 * w.3
+                + (1 << (super::W_BITS - 5 - 1)))
+                >> (super::W_BITS - 5);
+            tail += (jv - iv[k + c] as i32).abs() as i64;
+        }
+    }
+    hsum_i64(widen_add(_mm256_setzero_si256(), acc)) + tail
+}
+
+/// Fixed-point bilinear interpolation of 16 consecutive `i16` of an interleaved `(Ix, Iy)`
+/// row (`q0`, `q1`: entries `j` and `j + 2` are neighbouring pixels), OpenCV's derivative
+/// rounding `(.. + 2^13) >> 14`, in entry order.
+///
+/// # Safety
+/// 18 `i16` readable at `q0` and `q1`.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn interp_deriv16(q0: *const i16, q1: *const i16, w01: __m256i, w23: __m256i) -> __m256i {
+    // SAFETY: the caller guarantees 18 readable values at q0 and q1.
+    let (a0, a1, b0, b1) = unsafe {
+        (
+            _mm256_loadu_si256(q0 as *const __m256i),
+            _mm256_loadu_si256(q0.add(2) as *const __m256i),
+            _mm256_loadu_si256(q1 as *const __m256i),
+            _mm256_loadu_si256(q1.add(2) as *const __m256i),
+        )
+    };
+    let round = _mm256_set1_epi32(1 << (super::W_BITS - 1));
+    let lo = _mm256_add_epi32(
+        _mm256_madd_epi16(_mm256_unpacklo_epi16(a0, a1), w01),
+        _mm256_madd_epi16(_mm256_unpacklo_epi16(b0, b1), w23),
+    );
+    let hi = _mm256_add_epi32(
+        _mm256_madd_epi16(_mm256_unpackhi_epi16(a0, a1), w01),
+        _mm256_madd_epi16(_mm256_unpackhi_epi16(b0, b1), w23),
+    );
+    let sh = |v: __m256i| _mm256_srai_epi32::<{ super::W_BITS }>(_mm256_add_epi32(v, round));
+    _mm256_packs_epi32(sh(lo), sh(hi))
+}
+
+/// Split 16 interleaved `(Ix, Iy)` values of 8 pixels into `Ix` (low half) and `Iy` (high
+/// half), both in pixel order.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn deinterleave(v: __m256i) -> __m256i {
+    // Per 128-bit lane: the four x values, then the four y values.
+    let m = _mm256_setr_epi8(
+        0, 1, 4, 5, 8, 9, 12, 13, 2, 3, 6, 7, 10, 11, 14, 15, //
+        0, 1, 4, 5, 8, 9, 12, 13, 2, 3, 6, 7, 10, 11, 14, 15,
+    );
+    let g = _mm256_shuffle_epi8(v, m);
+    // 64-bit quarters (x0-3, y0-3, x4-7, y4-7) -> (x0-3, x4-7, y0-3, y4-7).
+    _mm256_permute4x64_epi64::<0b11_01_10_00>(g)
+}
+
+/// The first `n` columns (`n` a multiple of 8) of one row of OpenCV's fixed-point template
+/// (`super::template_fixed_impl`): intensity with 5 fractional bits from image rows `r0, r1`
+/// and the interpolated derivatives from the interleaved derivative rows `d0, d1`; returns
+/// the row's `(sum Ix^2, sum Ix Iy, sum Iy^2)`.
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx2")]
+pub(super) fn fixed_row(
+    r0: &[u8],
+    r1: &[u8],
+    d0: &[i16],
+    d1: &[i16],
+    n: usize,
+    w: (i32, i32, i32, i32),
+    iv: &mut [i16],
+    dx: &mut [i16],
+    dy: &mut [i16],
+) -> (i64, i64, i64) {
+    assert!(n.is_multiple_of(8) && r0.len() > n && r1.len() > n);
+    assert!(d0.len() >= 2 * n + 2 && d1.len() >= 2 * n + 2);
+    assert!(iv.len() >= n && dx.len() >= n && dy.len() >= n);
+    let (w01, w23) = (pair(w.0, w.1), pair(w.2, w.3));
+    // |Ix|, |Iy| <= 4080: a lane of <= 16 products stays below 2^31 (rows of <= 64 px).
+    let (mut s11, mut s12, mut s22) = (
+        _mm256_setzero_si256(),
+        _mm256_setzero_si256(),
+        _mm256_setzero_si256(),
+    );
+    let mut x = 0;
+    while x < n {
+        // SAFETY (all pointer reads and writes below): x + 8 <= n, and the asserted lengths
+        // cover 9 bytes of r0, r1 from x, 18 values of d0, d1 from 2x and 8 outputs.
+        let (ival, g) = unsafe {
+            let ival = if x + 16 <= n {
+                let j = interp16(r0.as_ptr().add(x), r1.as_ptr().add(x), w01, w23);
+                _mm256_storeu_si256(iv.as_mut_ptr().add(x) as *mut __m256i, j);
+                16
+            } else {
+                let j = interp8(r0.as_ptr().add(x), r1.as_ptr().add(x), w01, w23);
+                _mm_storeu_si128(iv.as_mut_ptr().add(x) as *mut __m128i, j);
+                8
+            };
+            let g = deinterleave(interp_deriv16(
+                d0.as_ptr().add(2 * x),
+                d1.as_ptr().add(2 * x),
+                w01,
+                w23,
+            ));
+            (ival, g)
+        };
+        let mut step = |g: __m256i, at: usize| {
+            let (gx, gy) = (_mm256_castsi256_si128(g), _mm256_extracti128_si256::<1>(g));
+            // SAFETY: at + 8 <= n <= dx.len(), dy.len().
+            unsafe {
+                _mm_storeu_si128(dx.as_mut_ptr().add(at) as *mut __m128i, gx);
+                _mm_storeu_si128(dy.as_mut_ptr().add(at) as *mut __m128i, gy);
+            }
+            s11 = _mm256_add_epi32(s11, _mm256_zextsi128_si256(_mm_madd_epi16(gx, gx)));
+            s12 = _mm256_add_epi32(s12, _mm256_zextsi128_si256(_mm_madd_epi16(gx, gy)));
+            s22 = _mm256_add_epi32(s22, _mm256_zextsi128_si256(_mm_madd_epi16(gy, gy)));
+        };
+        step(g, x);
+        if ival == 16 {
+            // SAFETY: x + 16 <= n: 18 values of d0, d1 from 2 (x + 8).
+            let g2 = unsafe {
+                deinterleave(interp_deriv16(
+                    d0.as_ptr().add(2 * x + 16),
+                    d1.as_ptr().add(2 * x + 16),
+                    w01,
+                    w23,
+                ))
+            };
+            step(g2, x + 8);
+        }
+        x += ival;
+    }
+    let z = _mm256_setzero_si256();
+    (
+        hsum_i64(widen_add(z, s11)),
+        hsum_i64(widen_add(z, s12)),
+        hsum_i64(widen_add(z, s22)),
+    )
+}
