@@ -74,6 +74,9 @@
 //! | `tile_px` | 16 px | tile side of the adaptive schedule (22 x 17 tiles on the 346 x 260 array: fine enough to follow the radial growth of a spin's motion, coarse enough that the corner motions cost little) |
 //! | `max_samples_per_packet` | 4000 | guard against absurd motion |
 
+use crate::batch::{
+    Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, log_samples, lowpass_factors,
+};
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::fastmath;
 use crate::render::{BodyPose, CameraGeometry, PoseHistory, RayPose, TileGrid, ground_hit};
@@ -285,18 +288,6 @@ pub struct EventCamera {
 
 /// Subdivision of the probe schedule into the global grid the tiles pick their instants from.
 const GRID: usize = 8;
-
-/// Low-pass step factors `(E, G) = (e^-a, (1 - e^-a) / a)` for `a = 2 pi f_c dt`.
-#[inline(always)]
-fn lowpass_factors(a: f32) -> (f32, f32) {
-    let e = fastmath::exp(-a);
-    let g = if a > 1e-4 {
-        (1.0 - e) / a
-    } else {
-        1.0 - 0.5 * a
-    };
-    (e, g)
-}
 
 impl EventCamera {
     /// A camera with calibration `info`, parameters and its own random stream.
@@ -517,8 +508,14 @@ impl EventCamera {
         let refr = params.refractory_s;
         let r_dark = params.shot_noise_rate_hz;
         let (fac, half) = (params.shot_noise_bright_factor, params.shot_noise_half_lux);
-        let sky = (tex.num_levels() - 1) as f32;
-        let mean_refl = tex.mean() as f32;
+        let view = TexView::new(tex);
+        let sky = view.sky;
+        let photo = Photoreceptor {
+            env,
+            dark,
+            k_bw,
+            f_max,
+        };
 
         let outs: Vec<TileOut> = self
             .tiles
@@ -545,95 +542,111 @@ impl EventCamera {
                     });
                     ka = kb;
                 }
+                let steps: Vec<LogStep> = ivs
+                    .iter()
+                    .map(|iv| LogStep {
+                        pose: &poses[iv.pose],
+                        dt: iv.dt,
+                        e_max: iv.e_max,
+                        g_max: iv.g_max,
+                    })
+                    .collect();
+                let mut input = vec![LogSample::default(); steps.len()];
                 let rng = &mut tile.rng;
-                for (k, px) in tile.pixels.iter_mut().enumerate() {
-                    let b = &tile.bearings[k];
-                    let lod = match ground_hit(b, &pose_lod) {
-                        Some((_, _, t, cos)) => tex.lod(t * tile.angles[k] / cos.sqrt()),
-                        None => sky,
-                    };
-                    let sampler = tex.sampler(lod);
-                    let (xi, yi) = ((tile.x0 + k % tile.w) as u16, (tile.y0 + k / tile.w) as u16);
-                    let mut st = *px;
-                    for iv in &ivs {
-                        let (ta, tb, dt) = (iv.ta, iv.tb, iv.dt);
-                        let refl = match ground_hit(b, &poses[iv.pose]) {
-                            Some((hx, hy, _, _)) => sampler.sample(hx, hy),
-                            None => mean_refl,
+                let tw = tile.w;
+                let rows = tile.pixels.len() / tw;
+                // Runs of up to eight pixels of a tile row: their inputs over the packet in one
+                // batch, then each pixel's crossings in pixel order (the order of the tile's
+                // random stream).
+                for (r, x0) in (0..rows).flat_map(|r| (0..tw).step_by(LANES).map(move |x| (r, x))) {
+                    let nl = (tw - x0).min(LANES);
+                    let k0 = r * tw + x0;
+                    let mut bt = Batch::default();
+                    for l in 0..nl {
+                        let k = k0 + l;
+                        let b = &tile.bearings[k];
+                        let lod = match ground_hit(b, &pose_lod) {
+                            Some((_, _, t, cos)) => tex.lod(t * tile.angles[k] / cos.sqrt()),
+                            None => sky,
                         };
-                        let inten = refl * env + dark;
-                        let x1 = fastmath::ln(inten);
-                        let fc = k_bw * inten;
-                        let (e, g) = if fc >= f_max {
-                            (iv.e_max, iv.g_max)
-                        } else {
-                            lowpass_factors(two_pi * fc * dt)
-                        };
-                        let (x0, y0) = (st.x, st.y);
-                        let y1 = x1 + (y0 - x0) * e - (x1 - x0) * g;
-                        st.x = x1;
-                        st.y = y1;
-                        st.y_ref -= leak * st.c_on * dt;
-                        if tb <= st.refractory_until {
-                            // In reset for the whole interval: the reference follows the input.
-                            st.y_ref = y1;
-                        } else {
-                            let dy = y1 - y0;
-                            let lerp = |t: f64| y0 + dy * ((t - ta) / (tb - ta)) as f32;
-                            if st.refractory_until > ta {
-                                // Released inside the interval, at the level of that instant.
-                                st.y_ref = lerp(st.refractory_until);
-                            }
-                            loop {
-                                let d = y1 - st.y_ref;
-                                let (target, pol) = if d >= st.c_on {
-                                    (st.y_ref + st.c_on, true)
-                                } else if -d >= st.c_off {
-                                    (st.y_ref - st.c_off, false)
-                                } else {
-                                    break;
-                                };
-                                let frac = if dy.abs() > 1e-12 {
-                                    ((target - y0) / dy).clamp(0.0, 1.0)
-                                } else {
-                                    1.0
-                                };
-                                let te = (ta + (tb - ta) * frac as f64).max(st.refractory_until);
-                                out.events.push(Event {
-                                    t_ns: origin + (te * 1e9).round() as Nanos,
-                                    x: xi,
-                                    y: yi,
-                                    polarity: pol,
-                                });
-                                st.refractory_until = te + refr;
-                                if st.refractory_until >= tb {
-                                    st.y_ref = y1;
-                                    break;
-                                }
-                                st.y_ref = lerp(st.refractory_until);
-                            }
-                        }
-                        // Shot noise: thinning of a rate-R_dark Poisson process.
-                        while st.next_noise <= tb {
-                            let te = st.next_noise.max(ta);
-                            let i_lux = inten as f64;
-                            let keep = 1.0 + (fac - 1.0) * i_lux / (i_lux + half);
-                            if rng.uniform() < keep && te >= st.refractory_until {
-                                let pol = rng.uniform() < 0.5;
-                                st.y_ref += if pol { st.c_on } else { -st.c_off };
-                                st.refractory_until = te + refr;
-                                out.noise += 1;
-                                out.events.push(Event {
-                                    t_ns: origin + (te * 1e9).round() as Nanos,
-                                    x: xi,
-                                    y: yi,
-                                    polarity: pol,
-                                });
-                            }
-                            st.next_noise += -rng.uniform().max(1e-300).ln() / r_dark;
-                        }
+                        bt.set(&view, l, b, lod);
                     }
-                    *px = st;
+                    log_samples(&view, &bt, &photo, &steps, &mut input);
+                    for l in 0..nl {
+                        let k = k0 + l;
+                        let px = &mut tile.pixels[k];
+                        let (xi, yi) = ((tile.x0 + x0 + l) as u16, (tile.y0 + r) as u16);
+                        let mut st = *px;
+                        for (iv, inp) in ivs.iter().zip(&input) {
+                            let (ta, tb, dt) = (iv.ta, iv.tb, iv.dt);
+                            let (inten, x1, e, g) = (inp.inten[l], inp.x[l], inp.e[l], inp.g[l]);
+                            let (x0, y0) = (st.x, st.y);
+                            let y1 = x1 + (y0 - x0) * e - (x1 - x0) * g;
+                            st.x = x1;
+                            st.y = y1;
+                            st.y_ref -= leak * st.c_on * dt;
+                            if tb <= st.refractory_until {
+                                // In reset for the whole interval: the reference follows the input.
+                                st.y_ref = y1;
+                            } else {
+                                let dy = y1 - y0;
+                                let lerp = |t: f64| y0 + dy * ((t - ta) / (tb - ta)) as f32;
+                                if st.refractory_until > ta {
+                                    // Released inside the interval, at the level of that instant.
+                                    st.y_ref = lerp(st.refractory_until);
+                                }
+                                loop {
+                                    let d = y1 - st.y_ref;
+                                    let (target, pol) = if d >= st.c_on {
+                                        (st.y_ref + st.c_on, true)
+                                    } else if -d >= st.c_off {
+                                        (st.y_ref - st.c_off, false)
+                                    } else {
+                                        break;
+                                    };
+                                    let frac = if dy.abs() > 1e-12 {
+                                        ((target - y0) / dy).clamp(0.0, 1.0)
+                                    } else {
+                                        1.0
+                                    };
+                                    let te =
+                                        (ta + (tb - ta) * frac as f64).max(st.refractory_until);
+                                    out.events.push(Event {
+                                        t_ns: origin + (te * 1e9).round() as Nanos,
+                                        x: xi,
+                                        y: yi,
+                                        polarity: pol,
+                                    });
+                                    st.refractory_until = te + refr;
+                                    if st.refractory_until >= tb {
+                                        st.y_ref = y1;
+                                        break;
+                                    }
+                                    st.y_ref = lerp(st.refractory_until);
+                                }
+                            }
+                            // Shot noise: thinning of a rate-R_dark Poisson process.
+                            while st.next_noise <= tb {
+                                let te = st.next_noise.max(ta);
+                                let i_lux = inten as f64;
+                                let keep = 1.0 + (fac - 1.0) * i_lux / (i_lux + half);
+                                if rng.uniform() < keep && te >= st.refractory_until {
+                                    let pol = rng.uniform() < 0.5;
+                                    st.y_ref += if pol { st.c_on } else { -st.c_off };
+                                    st.refractory_until = te + refr;
+                                    out.noise += 1;
+                                    out.events.push(Event {
+                                        t_ns: origin + (te * 1e9).round() as Nanos,
+                                        x: xi,
+                                        y: yi,
+                                        polarity: pol,
+                                    });
+                                }
+                                st.next_noise += -rng.uniform().max(1e-300).ln() / r_dark;
+                            }
+                        }
+                        *px = st;
+                    }
                 }
                 out
             })

@@ -17,7 +17,9 @@
 //!   corners) for the whole image (the reference).
 //!
 //! Each instant is rendered by ray / ground intersection through the bearing table
-//! ([`crate::render`]) with a mip-mapped texture read at the pixel's mid-exposure footprint.
+//! ([`crate::render`]) with a mip-mapped texture read at the pixel's mid-exposure footprint;
+//! runs of eight pixels of a tile row go through all their instants together
+//! ([`crate::batch`], vectorized, the same sums as one pixel at a time).
 //!
 //! # Radiometry and noise
 //!
@@ -54,6 +56,7 @@
 //! T_min, T_max)` and `G = clamp(P / T, 1, G_max)`: exposure first, gain only once the exposure
 //! is capped (the usual machine-vision AE policy).
 
+use crate::batch::{Batch, LANES, TexView, blur_sum};
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::render::{CameraGeometry, PoseHistory, RayPose, Sampling, TileGrid, ground_hit};
 use crate::world::World;
@@ -343,7 +346,8 @@ impl FrameCamera {
         let geom = &self.geom;
         let tex = &world.texture;
         let grid = &self.tiles;
-        let (sky, mean) = ((tex.num_levels() - 1) as f32, tex.mean() as f32);
+        let view = TexView::new(tex);
+        let sky = view.sky;
         let ts = grid.tile_px;
         out.par_chunks_mut(ts * w)
             .enumerate()
@@ -353,24 +357,27 @@ impl FrameCamera {
                     let poses = &pose_sets[needs[j * grid.ntx + i]];
                     let inv = 1.0 / poses.len() as f32;
                     for y in y0..y0 + th {
-                        for x in x0..x0 + tw {
-                            let k = y * w + x;
-                            let b = &geom.bearings[k];
-                            let lod = match ground_hit(b, &pose_lod) {
-                                Some((_, _, t, cos)) => {
-                                    tex.lod(t * geom.pixel_angle[k] / cos.sqrt())
-                                }
-                                None => sky,
-                            };
-                            let sampler = tex.sampler(lod);
-                            let mut acc = 0.0;
-                            for p in poses {
-                                acc += match ground_hit(b, p) {
-                                    Some((hx, hy, _, _)) => sampler.sample(hx, hy),
-                                    None => mean,
+                        // Runs of up to eight pixels of the tile's row share the poses.
+                        let mut x = x0;
+                        while x < x0 + tw {
+                            let nl = (x0 + tw - x).min(LANES);
+                            let mut bt = Batch::default();
+                            for l in 0..nl {
+                                let k = y * w + x + l;
+                                let b = &geom.bearings[k];
+                                let lod = match ground_hit(b, &pose_lod) {
+                                    Some((_, _, t, cos)) => {
+                                        tex.lod(t * geom.pixel_angle[k] / cos.sqrt())
+                                    }
+                                    None => sky,
                                 };
+                                bt.set(&view, l, b, lod);
                             }
-                            rows[(y - y0) * w + x] = acc * inv;
+                            let acc = blur_sum(&view, &bt, poses);
+                            for l in 0..nl {
+                                rows[(y - y0) * w + x + l] = acc[l] * inv;
+                            }
+                            x += nl;
                         }
                     }
                 }

@@ -9,6 +9,8 @@
 //! - [`range`]: slant range along `-z_B` to the ground with noise, limits and dropouts;
 //! - [`world`]: the Lambertian ground, its mip-mapped texture (procedural or PNG) and lighting;
 //! - [`render`]: bearing tables, ray / ground intersection, pose history;
+//! - [`batch`]: the cameras' pixel loops eight pixels at a time (AVX2 when available, identical
+//!   results either way);
 //! - [`frame_camera`]: exposure, gain, auto-exposure, motion blur, shot / read noise, 8 bits;
 //! - [`event_camera`]: ESIM threshold crossings on a v2e photoreceptor with noise;
 //! - [`scenario`]: the TOML scenario; [`simulator`]: everything advanced by the closed loop;
@@ -37,6 +39,7 @@
 // keeps the physical conditions apart.
 #![allow(clippy::needless_range_loop, clippy::collapsible_if)]
 
+pub mod batch;
 pub mod dynamics;
 pub mod error;
 pub mod event_camera;

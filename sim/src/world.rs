@@ -34,8 +34,12 @@ use serde::{Deserialize, Serialize};
 pub struct Texture {
     /// Texel size of level 0 (m).
     texel_m: f64,
-    /// Levels: (width, height, data), level 0 first; every dimension is a power of two.
-    levels: Vec<(usize, usize, Vec<f32>)>,
+    /// Levels: (width, height, offset into `data`), level 0 first; every dimension is a power
+    /// of two.
+    levels: Vec<(usize, usize, usize)>,
+    /// Texels of every level, row-major, level after level (one buffer, so that batched reads
+    /// of different levels share one base address, see [`crate::batch`]).
+    data: Vec<f32>,
     mean: f64,
 }
 
@@ -149,9 +153,9 @@ impl Texture {
             ));
         }
         let mean = data.iter().map(|&r| r as f64).sum::<f64>() / data.len() as f64;
-        let mut levels = vec![(width, height, data)];
+        let mut pyramid = vec![(width, height, data)];
         loop {
-            let (w, h, d) = levels.last().unwrap();
+            let (w, h, d) = pyramid.last().unwrap();
             if *w == 1 && *h == 1 {
                 break;
             }
@@ -165,11 +169,18 @@ impl Texture {
                         0.25 * (d[y0 * w + x0] + d[y0 * w + x1] + d[y1 * w + x0] + d[y1 * w + x1]);
                 }
             }
-            levels.push((nw, nh, nd));
+            pyramid.push((nw, nh, nd));
+        }
+        let mut levels = Vec::with_capacity(pyramid.len());
+        let mut all = Vec::with_capacity(pyramid.iter().map(|l| l.2.len()).sum());
+        for (w, h, d) in pyramid {
+            levels.push((w, h, all.len()));
+            all.extend_from_slice(&d);
         }
         Ok(Texture {
             texel_m,
             levels,
+            data: all,
             mean,
         })
     }
@@ -322,10 +333,22 @@ impl Texture {
         (self.levels[0].0, self.levels[0].1)
     }
 
+    /// Level `l`: width, height and texels.
+    #[inline]
+    fn level(&self, l: usize) -> (usize, usize, &[f32]) {
+        let (w, h, off) = self.levels[l];
+        (w, h, &self.data[off..off + w * h])
+    }
+
+    /// Every level's texels in one buffer and `(width, height, offset)` of each level.
+    pub fn raw_levels(&self) -> (&[f32], &[(usize, usize, usize)]) {
+        (&self.data, &self.levels)
+    }
+
     /// Bilinear lookup at level `l` and texel coordinates of level 0 `(tx, ty)` (wrapping).
     #[inline]
     pub fn bilinear(&self, l: usize, tx: f32, ty: f32) -> f32 {
-        let (w, h, d) = &self.levels[l];
+        let (w, h, d) = &self.level(l);
         let s = 1.0 / (1u32 << l) as f32;
         let x = tx * s - 0.5;
         let y = ty * s - 0.5;
@@ -376,7 +399,7 @@ impl Texture {
         let f = lod - l0 as f32;
         let l0 = (l0 as usize).min(self.levels.len() - 1);
         let level = |l: usize| {
-            let (w, h, d) = &self.levels[l];
+            let (w, h, d) = &self.level(l);
             LevelRef {
                 data: d,
                 w: *w,
@@ -508,7 +531,7 @@ mod tests {
     fn procedural_texture_has_mean_and_contrast() {
         let t = Texture::procedural(3, 256, 0.02, 0.16).unwrap();
         assert!((t.mean() - 0.16).abs() < 2e-3, "{}", t.mean());
-        let d = &t.levels[0].2;
+        let d = t.level(0).2;
         let lm = d.iter().map(|&r| (r as f64).ln()).sum::<f64>() / d.len() as f64;
         let lv = d
             .iter()
@@ -519,7 +542,7 @@ mod tests {
         assert!((0.3..0.9).contains(&rms), "rms log contrast {rms}");
         assert_eq!(t.num_levels(), 9);
         // Top level is the mean.
-        assert!((t.levels[8].2[0] as f64 - t.mean()).abs() < 1e-4);
+        assert!((t.level(8).2[0] as f64 - t.mean()).abs() < 1e-4);
     }
 
     #[test]

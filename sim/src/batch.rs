@@ -1,0 +1,688 @@
+//! Pixel loops eight pixels at a time: the ray / ground intersection, the trilinear texture read
+//! and (for the event camera) the log intensity and the photoreceptor's low-pass factors of eight
+//! neighbouring pixels at one camera pose, repeated over a list of poses.
+//!
+//! The math is exactly that of [`crate::render::ground_hit`], [`crate::world::LodSampler`],
+//! [`crate::fastmath::ln`] and the event camera's low-pass factors, written lane by lane with the
+//! same f32 operations in the same order (no fused multiply-add), so every lane gives the value
+//! the one-pixel code gives, bit for bit. Each kernel is compiled twice: for the baseline target
+//! and, behind a run-time `is_x86_feature_detected!("avx2")`, with AVX2 enabled, where the
+//! compiler turns the eight-lane loops into 256-bit vector code. Both builds give identical
+//! results (tested), so the output of the cameras does not depend on the machine.
+//!
+//! Per lane, the pixel's level of detail is fixed for the whole batch (the cameras choose it
+//! per pixel from one pose of the packet or exposure), so the two mip levels of its trilinear
+//! filter, their scales and their offsets in the texture's single buffer are set up once
+//! ([`Batch::set`]); the reads of a lane then only compute texel addresses inside those levels.
+//! Addresses wrap with the power-of-two masks of the level, so they are always inside it.
+
+use crate::fastmath;
+use crate::render::RayPose;
+use crate::world::Texture;
+
+/// Pixels per batch.
+pub const LANES: usize = 8;
+
+/// The texture in the form the batched reads use.
+#[derive(Debug, Clone)]
+pub struct TexView<'a> {
+    data: &'a [f32],
+    /// Per level: texels per metre, row stride, x mask, y mask, offset.
+    levels: Vec<(f32, i32, i32, i32, i32)>,
+    mean: f32,
+    /// The coarsest level (the level of detail of rays that miss the ground).
+    pub sky: f32,
+}
+
+impl<'a> TexView<'a> {
+    /// The view of `tex`.
+    pub fn new(tex: &'a Texture) -> Self {
+        let (data, dims) = tex.raw_levels();
+        let levels = dims
+            .iter()
+            .enumerate()
+            .map(|(l, &(w, h, off))| {
+                (
+                    // Same expression as `LodSampler` (identical rounding).
+                    1.0 / (1u32 << l) as f32 / tex.texel_m() as f32,
+                    w as i32,
+                    w as i32 - 1,
+                    h as i32 - 1,
+                    off as i32,
+                )
+            })
+            .collect();
+        TexView {
+            data,
+            levels,
+            mean: tex.mean() as f32,
+            sky: (dims.len() - 1) as f32,
+        }
+    }
+}
+
+/// Eight pixels: bearings and the two mip levels of each one's trilinear filter.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Batch {
+    bx: [f32; LANES],
+    by: [f32; LANES],
+    bz: [f32; LANES],
+    s0: [f32; LANES],
+    w0: [i32; LANES],
+    wm0: [i32; LANES],
+    hm0: [i32; LANES],
+    off0: [i32; LANES],
+    s1: [f32; LANES],
+    w1: [i32; LANES],
+    wm1: [i32; LANES],
+    hm1: [i32; LANES],
+    off1: [i32; LANES],
+    f: [f32; LANES],
+    coarse: [bool; LANES],
+}
+
+impl Batch {
+    /// Lane `i`: bearing `b` (camera axes; `[0, 0, 0]` for a pixel that cannot be unprojected)
+    /// read at level of detail `lod`. Unset lanes read nothing useful (they see the sky).
+    pub fn set(&mut self, tex: &TexView, i: usize, b: &[f32; 3], lod: f32) {
+        // The level choice of `Texture::sampler`.
+        let n = tex.levels.len();
+        let l0 = fastmath::floor_i(lod).max(0);
+        let f = lod - l0 as f32;
+        let l0 = (l0 as usize).min(n - 1);
+        let coarse = !(f <= 1e-3 || l0 + 1 >= n);
+        let l1 = (l0 + 1).min(n - 1);
+        let (a, c) = (tex.levels[l0], tex.levels[l1]);
+        self.bx[i] = b[0];
+        self.by[i] = b[1];
+        self.bz[i] = b[2];
+        (
+            self.s0[i],
+            self.w0[i],
+            self.wm0[i],
+            self.hm0[i],
+            self.off0[i],
+        ) = a;
+        (
+            self.s1[i],
+            self.w1[i],
+            self.wm1[i],
+            self.hm1[i],
+            self.off1[i],
+        ) = c;
+        self.f[i] = f;
+        self.coarse[i] = coarse;
+    }
+}
+
+/// Bilinear read of one level (the math of `LevelRef::bilinear`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn bilinear(data: &[f32], s: f32, w: i32, wm: i32, hm: i32, off: i32, x: f32, y: f32) -> f32 {
+    let x = x * s - 0.5;
+    let y = y * s - 0.5;
+    let (xi, yi) = (fastmath::floor_i(x), fastmath::floor_i(y));
+    let (fx, fy) = (x - xi as f32, y - yi as f32);
+    let (xa, xb) = (xi & wm, xi.wrapping_add(1) & wm);
+    let (ya, yb) = ((yi & hm) * w, (yi.wrapping_add(1) & hm) * w);
+    let at = |k: i32| {
+        let k = (off + k) as usize;
+        debug_assert!(k < data.len());
+        // SAFETY: `off` is a level's offset and `k - off = (y & hm) w + (x & wm)` is inside that
+        // level (w = wm + 1 and h = hm + 1 are its dimensions), so `k < data.len()`.
+        unsafe { *data.get_unchecked(k) }
+    };
+    let (a, b, c, e) = (at(ya + xa), at(ya + xb), at(yb + xa), at(yb + xb));
+    let top = a + (b - a) * fx;
+    let bot = c + (e - c) * fx;
+    top + (bot - top) * fy
+}
+
+/// Reflectance of the eight lanes at `pose` (the math of `ground_hit` + `LodSampler::sample`;
+/// rays that miss the ground see the mean).
+#[inline(always)]
+fn reflect(tex: &TexView, bt: &Batch, pose: &RayPose, out: &mut [f32; LANES]) {
+    let (r, p) = (&pose.r, &pose.p);
+    let above = p[2] <= 0.0;
+    let d = tex.data;
+    for i in 0..LANES {
+        let (b0, b1, b2) = (bt.bx[i], bt.by[i], bt.bz[i]);
+        let dz = r[6] * b0 + r[7] * b1 + r[8] * b2;
+        let dx = r[0] * b0 + r[1] * b1 + r[2] * b2;
+        let dy = r[3] * b0 + r[4] * b1 + r[5] * b2;
+        let t = -p[2] / dz;
+        let (hx, hy) = (p[0] + t * dx, p[1] + t * dy);
+        let a = bilinear(
+            d, bt.s0[i], bt.w0[i], bt.wm0[i], bt.hm0[i], bt.off0[i], hx, hy,
+        );
+        let c = bilinear(
+            d, bt.s1[i], bt.w1[i], bt.wm1[i], bt.hm1[i], bt.off1[i], hx, hy,
+        );
+        let v = if bt.coarse[i] {
+            a + (c - a) * bt.f[i]
+        } else {
+            a
+        };
+        out[i] = if dz >= -1e-4 || above { tex.mean } else { v };
+    }
+}
+
+#[inline(always)]
+fn blur_generic(tex: &TexView, bt: &Batch, poses: &[RayPose]) -> [f32; LANES] {
+    let mut acc = [0f32; LANES];
+    let mut v = [0f32; LANES];
+    for p in poses {
+        reflect(tex, bt, p, &mut v);
+        for i in 0..LANES {
+            acc[i] += v[i];
+        }
+    }
+    acc
+}
+
+/// Sum over `poses` of the reflectance each lane sees (in pose order, as a one-pixel loop
+/// `acc += sample` would add them).
+pub fn blur_sum(tex: &TexView, bt: &Batch, poses: &[RayPose]) -> [f32; LANES] {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { avx2::blur(tex, bt, poses) };
+    }
+    blur_generic(tex, bt, poses)
+}
+
+/// One sample interval of the event camera: pose, length and the low-pass factors at the
+/// largest cut-off.
+#[derive(Debug, Clone, Copy)]
+pub struct LogStep<'p> {
+    pub pose: &'p RayPose,
+    pub dt: f32,
+    pub e_max: f32,
+    pub g_max: f32,
+}
+
+/// Photoreceptor constants of [`log_samples`].
+#[derive(Debug, Clone, Copy)]
+pub struct Photoreceptor {
+    /// Scene illuminance (lux) and dark current (lux).
+    pub env: f32,
+    pub dark: f32,
+    /// Cut-off per lux (Hz / lux) and its maximum (Hz).
+    pub k_bw: f32,
+    pub f_max: f32,
+}
+
+/// Per sample and lane: photocurrent `I`, log intensity `ln I` and the low-pass factors
+/// `(E, G)` of the interval ending at the sample.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LogSample {
+    pub inten: [f32; LANES],
+    pub x: [f32; LANES],
+    pub e: [f32; LANES],
+    pub g: [f32; LANES],
+}
+
+/// `(E, G) = (e^-a, (1 - e^-a) / a)` (the event camera's low-pass step factors).
+#[inline(always)]
+pub fn lowpass_factors(a: f32) -> (f32, f32) {
+    let e = fastmath::exp(-a);
+    let g = if a > 1e-4 {
+        (1.0 - e) / a
+    } else {
+        1.0 - 0.5 * a
+    };
+    (e, g)
+}
+
+#[inline(always)]
+fn log_generic(
+    tex: &TexView,
+    bt: &Batch,
+    pr: &Photoreceptor,
+    steps: &[LogStep],
+    out: &mut [LogSample],
+) {
+    let two_pi = std::f32::consts::TAU;
+    let mut refl = [0f32; LANES];
+    for (st, o) in steps.iter().zip(out.iter_mut()) {
+        reflect(tex, bt, st.pose, &mut refl);
+        let mut slow = false;
+        for i in 0..LANES {
+            let inten = refl[i] * pr.env + pr.dark;
+            o.inten[i] = inten;
+            o.x[i] = fastmath::ln(inten);
+            slow |= pr.k_bw * inten < pr.f_max;
+        }
+        if slow {
+            for i in 0..LANES {
+                let fc = pr.k_bw * o.inten[i];
+                let (e, g) = lowpass_factors(two_pi * fc * st.dt);
+                let fast = fc >= pr.f_max;
+                o.e[i] = if fast { st.e_max } else { e };
+                o.g[i] = if fast { st.g_max } else { g };
+            }
+        } else {
+            o.e = [st.e_max; LANES];
+            o.g = [st.g_max; LANES];
+        }
+    }
+}
+
+/// The event pixel's input over `steps` for the eight lanes: `out[k]` gets the photocurrent,
+/// its log and the low-pass factors of step `k` (`out` at least as long as `steps`).
+pub fn log_samples(
+    tex: &TexView,
+    bt: &Batch,
+    pr: &Photoreceptor,
+    steps: &[LogStep],
+    out: &mut [LogSample],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { avx2::log(tex, bt, pr, steps, out) };
+    }
+    log_generic(tex, bt, pr, steps, out)
+}
+
+/// The same kernels in AVX2 intrinsics, operation for operation.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// `fastmath::floor_i` for |x| < 2^31 (other lanes give some in-range garbage that the
+    /// callers mask: sky rays).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn floor_i(x: __m256) -> __m256i {
+        let i = _mm256_cvttps_epi32(x);
+        let lt = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(x, _mm256_cvtepi32_ps(i)));
+        // `lt` is -1 where x < i: i - 1.
+        _mm256_add_epi32(i, lt)
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn ld(a: &[f32; LANES]) -> __m256 {
+        // SAFETY: eight f32.
+        unsafe { _mm256_loadu_ps(a.as_ptr()) }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn ldi(a: &[i32; LANES]) -> __m256i {
+        // SAFETY: eight i32.
+        unsafe { _mm256_loadu_si256(a.as_ptr() as *const __m256i) }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn st(a: &mut [f32; LANES], v: __m256) {
+        // SAFETY: eight f32.
+        unsafe { _mm256_storeu_ps(a.as_mut_ptr(), v) }
+    }
+
+    /// Per-lane level constants of a batch.
+    #[derive(Clone, Copy)]
+    struct Level {
+        s: __m256,
+        w: __m256i,
+        wm: __m256i,
+        hm: __m256i,
+        off: __m256i,
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn bilinear(data: &[f32], lv: &Level, x: __m256, y: __m256) -> __m256 {
+        let half = _mm256_set1_ps(0.5);
+        let x = _mm256_sub_ps(_mm256_mul_ps(x, lv.s), half);
+        let y = _mm256_sub_ps(_mm256_mul_ps(y, lv.s), half);
+        let (xi, yi) = (floor_i(x), floor_i(y));
+        let fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(xi));
+        let fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(yi));
+        let one = _mm256_set1_epi32(1);
+        let xa = _mm256_and_si256(xi, lv.wm);
+        let xb = _mm256_and_si256(_mm256_add_epi32(xi, one), lv.wm);
+        let ya = _mm256_add_epi32(
+            _mm256_mullo_epi32(_mm256_and_si256(yi, lv.hm), lv.w),
+            lv.off,
+        );
+        let yb = _mm256_add_epi32(
+            _mm256_mullo_epi32(_mm256_and_si256(_mm256_add_epi32(yi, one), lv.hm), lv.w),
+            lv.off,
+        );
+        let p = data.as_ptr();
+        // SAFETY: every index is `off + (y & hm) w + (x & wm)`, inside its level (see
+        // `bilinear` above), so inside `data`.
+        let (a, b, c, e) = unsafe {
+            (
+                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(ya, xa)),
+                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(ya, xb)),
+                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(yb, xa)),
+                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(yb, xb)),
+            )
+        };
+        let top = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), fx));
+        let bot = _mm256_add_ps(c, _mm256_mul_ps(_mm256_sub_ps(e, c), fx));
+        _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), fy))
+    }
+
+    /// The batch in registers.
+    struct Lanes {
+        bx: __m256,
+        by: __m256,
+        bz: __m256,
+        l0: Level,
+        l1: Level,
+        f: __m256,
+        coarse: __m256,
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes(bt: &Batch) -> Lanes {
+        let mut c = [0f32; LANES];
+        for i in 0..LANES {
+            c[i] = if bt.coarse[i] {
+                f32::from_bits(!0)
+            } else {
+                0.0
+            };
+        }
+        Lanes {
+            bx: ld(&bt.bx),
+            by: ld(&bt.by),
+            bz: ld(&bt.bz),
+            l0: Level {
+                s: ld(&bt.s0),
+                w: ldi(&bt.w0),
+                wm: ldi(&bt.wm0),
+                hm: ldi(&bt.hm0),
+                off: ldi(&bt.off0),
+            },
+            l1: Level {
+                s: ld(&bt.s1),
+                w: ldi(&bt.w1),
+                wm: ldi(&bt.wm1),
+                hm: ldi(&bt.hm1),
+                off: ldi(&bt.off1),
+            },
+            f: ld(&bt.f),
+            coarse: ld(&c),
+        }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn reflect(tex: &TexView, ln: &Lanes, pose: &RayPose) -> __m256 {
+        let (r, p) = (&pose.r, &pose.p);
+        let row = |a: f32, b: f32, c: f32| {
+            let m = _mm256_add_ps(
+                _mm256_mul_ps(_mm256_set1_ps(a), ln.bx),
+                _mm256_mul_ps(_mm256_set1_ps(b), ln.by),
+            );
+            _mm256_add_ps(m, _mm256_mul_ps(_mm256_set1_ps(c), ln.bz))
+        };
+        let dz = row(r[6], r[7], r[8]);
+        let dx = row(r[0], r[1], r[2]);
+        let dy = row(r[3], r[4], r[5]);
+        let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
+        let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
+        let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
+        let a = bilinear(tex.data, &ln.l0, hx, hy);
+        let c = bilinear(tex.data, &ln.l1, hx, hy);
+        let tri = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f));
+        let v = _mm256_blendv_ps(a, tri, ln.coarse);
+        let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
+        let v = _mm256_blendv_ps(v, _mm256_set1_ps(tex.mean), miss);
+        if p[2] <= 0.0 {
+            _mm256_set1_ps(tex.mean)
+        } else {
+            v
+        }
+    }
+
+    /// AVX2 build of `blur_generic`.
+    #[target_feature(enable = "avx2")]
+    pub fn blur(tex: &TexView, bt: &Batch, poses: &[RayPose]) -> [f32; LANES] {
+        let ln = lanes(bt);
+        let mut acc = _mm256_setzero_ps();
+        for p in poses {
+            acc = _mm256_add_ps(acc, reflect(tex, &ln, p));
+        }
+        let mut out = [0f32; LANES];
+        st(&mut out, acc);
+        out
+    }
+
+    /// `fastmath::ln`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn ln8(x: __m256) -> __m256 {
+        let bits = _mm256_castps_si256(x);
+        let e = _mm256_sub_epi32(
+            _mm256_and_si256(_mm256_srli_epi32::<23>(bits), _mm256_set1_epi32(0xff)),
+            _mm256_set1_epi32(127),
+        );
+        let m = _mm256_castsi256_ps(_mm256_or_si256(
+            _mm256_and_si256(bits, _mm256_set1_epi32(0x007f_ffff)),
+            _mm256_set1_epi32(0x3f80_0000),
+        ));
+        let big = _mm256_cmp_ps::<_CMP_GT_OQ>(m, _mm256_set1_ps(std::f32::consts::SQRT_2));
+        let m = _mm256_blendv_ps(m, _mm256_mul_ps(m, _mm256_set1_ps(0.5)), big);
+        // `big` is -1 where m was halved: e + 1.
+        let e = _mm256_sub_epi32(e, _mm256_castps_si256(big));
+        let one = _mm256_set1_ps(1.0);
+        let t = _mm256_div_ps(_mm256_sub_ps(m, one), _mm256_add_ps(m, one));
+        let t2 = _mm256_mul_ps(t, t);
+        let c = |v: f32| _mm256_set1_ps(v);
+        let q = _mm256_add_ps(c(2.0 / 5.0), _mm256_mul_ps(t2, c(2.0 / 7.0)));
+        let q = _mm256_add_ps(c(2.0 / 3.0), _mm256_mul_ps(t2, q));
+        let q = _mm256_add_ps(c(2.0), _mm256_mul_ps(t2, q));
+        let p = _mm256_mul_ps(t, q);
+        _mm256_add_ps(
+            p,
+            _mm256_mul_ps(_mm256_cvtepi32_ps(e), c(std::f32::consts::LN_2)),
+        )
+    }
+
+    /// `fastmath::exp`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn exp8(x: __m256) -> __m256 {
+        let c = |v: f32| _mm256_set1_ps(v);
+        let y = _mm256_mul_ps(_mm256_min_ps(x, c(88.0)), c(std::f32::consts::LOG2_E));
+        let n = floor_i(y);
+        let f = _mm256_sub_ps(y, _mm256_cvtepi32_ps(n));
+        let z = _mm256_mul_ps(f, c(std::f32::consts::LN_2));
+        let mut p = _mm256_add_ps(c(1.0 / 720.0), _mm256_mul_ps(z, c(1.0 / 5040.0)));
+        for k in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+            p = _mm256_add_ps(c(k), _mm256_mul_ps(z, p));
+        }
+        let s = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(
+            n,
+            _mm256_set1_epi32(127),
+        )));
+        let v = _mm256_mul_ps(p, s);
+        let under = _mm256_cmp_ps::<_CMP_LT_OQ>(x, c(-87.0));
+        _mm256_andnot_ps(under, v)
+    }
+
+    /// AVX2 build of `log_generic`.
+    #[target_feature(enable = "avx2")]
+    pub fn log(
+        tex: &TexView,
+        bt: &Batch,
+        pr: &Photoreceptor,
+        steps: &[LogStep],
+        out: &mut [LogSample],
+    ) {
+        let ln = lanes(bt);
+        let (env, dark) = (_mm256_set1_ps(pr.env), _mm256_set1_ps(pr.dark));
+        let (k_bw, f_max) = (_mm256_set1_ps(pr.k_bw), _mm256_set1_ps(pr.f_max));
+        let one = _mm256_set1_ps(1.0);
+        for (s, o) in steps.iter().zip(out.iter_mut()) {
+            let refl = reflect(tex, &ln, s.pose);
+            let inten = _mm256_add_ps(_mm256_mul_ps(refl, env), dark);
+            st(&mut o.inten, inten);
+            st(&mut o.x, ln8(inten));
+            let fc = _mm256_mul_ps(k_bw, inten);
+            let fast = _mm256_cmp_ps::<_CMP_GE_OQ>(fc, f_max);
+            let (e_max, g_max) = (_mm256_set1_ps(s.e_max), _mm256_set1_ps(s.g_max));
+            if _mm256_movemask_ps(fast) == 0xff {
+                st(&mut o.e, e_max);
+                st(&mut o.g, g_max);
+            } else {
+                let a = _mm256_mul_ps(
+                    _mm256_mul_ps(_mm256_set1_ps(std::f32::consts::TAU), fc),
+                    _mm256_set1_ps(s.dt),
+                );
+                let e = exp8(_mm256_xor_ps(a, _mm256_set1_ps(-0.0)));
+                let g_big = _mm256_div_ps(_mm256_sub_ps(one, e), a);
+                let g_small = _mm256_sub_ps(one, _mm256_mul_ps(_mm256_set1_ps(0.5), a));
+                let big = _mm256_cmp_ps::<_CMP_GT_OQ>(a, _mm256_set1_ps(1e-4));
+                let g = _mm256_blendv_ps(g_small, g_big, big);
+                st(&mut o.e, _mm256_blendv_ps(e, e_max, fast));
+                st(&mut o.g, _mm256_blendv_ps(g, g_max, fast));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::ground_hit;
+    use ftq_core::rng::Rng;
+
+    /// A texture, poses and eight (bearing, level of detail) lanes.
+    type Case = (Texture, Vec<RayPose>, Vec<([f32; 3], f32)>);
+
+    fn setup() -> Case {
+        let tex = Texture::procedural(5, 256, 0.01, 0.16).unwrap();
+        let mut rng = Rng::new(3);
+        let mut poses = Vec::new();
+        for k in 0..40 {
+            let q = nalgebra::UnitQuaternion::from_euler_angles(
+                rng.gauss(0.0, 0.3) + std::f64::consts::PI,
+                rng.gauss(0.0, 0.3),
+                rng.uniform() * std::f64::consts::TAU,
+            );
+            let m = q.to_rotation_matrix().into_inner();
+            let mut r = [0f32; 9];
+            for i in 0..9 {
+                r[i] = m[(i / 3, i % 3)] as f32;
+            }
+            // Some poses below the ground (every ray misses).
+            let z = if k % 13 == 5 {
+                -0.1
+            } else {
+                0.5 + 3.0 * rng.uniform()
+            };
+            poses.push(RayPose {
+                r,
+                p: [
+                    (2.56 * rng.uniform()) as f32,
+                    (2.56 * rng.uniform()) as f32,
+                    z as f32,
+                ],
+            });
+        }
+        let lanes = (0..LANES)
+            .map(|i| {
+                let v = nalgebra::Vector3::new(
+                    rng.gauss(0.0, 0.8),
+                    rng.gauss(0.0, 0.8),
+                    if i == 3 { -0.2 } else { 1.0 },
+                )
+                .normalize();
+                let b = if i == 6 {
+                    [0.0; 3]
+                } else {
+                    [v.x as f32, v.y as f32, v.z as f32]
+                };
+                // Integer, tiny-fraction and top levels included.
+                let lod = [0.0, 0.37, 1.0005, 2.5, 7.9, 8.0, 3.2, 1.999][i];
+                (b, lod)
+            })
+            .collect();
+        (tex, poses, lanes)
+    }
+
+    #[test]
+    fn lanes_match_the_one_pixel_code_bit_for_bit() {
+        let (tex, poses, lanes) = setup();
+        let view = TexView::new(&tex);
+        let mut bt = Batch::default();
+        for (i, (b, lod)) in lanes.iter().enumerate() {
+            bt.set(&view, i, b, *lod);
+        }
+        let one = |i: usize, p: &RayPose| {
+            let (b, lod) = &lanes[i];
+            match ground_hit(b, p) {
+                Some((x, y, _, _)) => tex.sampler(*lod).sample(x, y),
+                None => tex.mean() as f32,
+            }
+        };
+        let sums = [
+            blur_generic(&view, &bt, &poses),
+            blur_sum(&view, &bt, &poses),
+        ];
+        for i in 0..LANES {
+            let mut acc = 0f32;
+            for p in &poses {
+                acc += one(i, p);
+            }
+            assert_eq!(acc.to_bits(), sums[0][i].to_bits(), "lane {i}");
+            assert_eq!(acc.to_bits(), sums[1][i].to_bits(), "lane {i} (dispatched)");
+        }
+        // Event-camera input, bright and dark (the cut-off below its maximum).
+        for env in [500.0, 0.5] {
+            let pr = Photoreceptor {
+                env,
+                dark: 0.01,
+                k_bw: 300.0,
+                f_max: 3000.0,
+            };
+            let steps: Vec<LogStep> = poses
+                .iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    let dt = 1e-4 * (1 + k % 3) as f32;
+                    let (e_max, g_max) = lowpass_factors(std::f32::consts::TAU * 3000.0 * dt);
+                    LogStep {
+                        pose: p,
+                        dt,
+                        e_max,
+                        g_max,
+                    }
+                })
+                .collect();
+            let mut a = vec![LogSample::default(); steps.len()];
+            let mut b = a.clone();
+            log_generic(&view, &bt, &pr, &steps, &mut a);
+            log_samples(&view, &bt, &pr, &steps, &mut b);
+            for (k, st) in steps.iter().enumerate() {
+                for i in 0..LANES {
+                    let inten = one(i, st.pose) * env + 0.01;
+                    let fc = 300.0 * inten;
+                    let (e, g) = if fc >= 3000.0 {
+                        (st.e_max, st.g_max)
+                    } else {
+                        lowpass_factors(std::f32::consts::TAU * fc * st.dt)
+                    };
+                    for o in [&a[k], &b[k]] {
+                        assert_eq!(o.inten[i].to_bits(), inten.to_bits());
+                        assert_eq!(o.x[i].to_bits(), fastmath::ln(inten).to_bits());
+                        assert_eq!(
+                            (o.e[i].to_bits(), o.g[i].to_bits()),
+                            (e.to_bits(), g.to_bits())
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
