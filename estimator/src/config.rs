@@ -146,4 +146,39 @@ mod tests {
         let e = EstimatorConfig::from_toml_str("[cf]\nkp = -1.0\n").unwrap_err();
         assert!(e.to_string().contains("cf.kp"), "{e}");
     }
+
+    #[test]
+    fn partial_smoother_tables_keep_the_estimator_defaults() {
+        let d = crate::pipeline::default_smoother_config();
+        assert_ne!(d, ftq_factors::smoother::SmootherConfig::default());
+        let c = EstimatorConfig::from_toml_str(
+            "[vio.smoother.range_factor]\nenabled = false\n[vio.smoother.window]\nkeyframes = 7\n",
+        )
+        .unwrap();
+        let s = &c.vio.smoother;
+        assert!(!s.range_factor.enabled);
+        assert_eq!(s.window.keyframes, 7);
+        assert_eq!(s.window.recent_frames, d.window.recent_frames);
+        assert_eq!(s.solver, d.solver);
+        assert_eq!(
+            s.range_factor.max_landmarks_per_frame,
+            d.range_factor.max_landmarks_per_frame
+        );
+        let j = EstimatorConfig::from_json_str(
+            r#"{"vio": {"smoother": {"solver": {"max_iterations": 3}}}}"#,
+        )
+        .unwrap();
+        assert_eq!(j.vio.smoother.solver.max_iterations, 3);
+        assert_eq!(j.vio.smoother.window, d.window);
+        for bad in [
+            "[vio.smoother.solver]\nmax_iteration = 2\n",
+            "[vio.smoother]\nwindoww = 1\n",
+        ] {
+            let e = EstimatorConfig::from_toml_str(bad).unwrap_err().to_string();
+            assert!(e.contains("max_iteration") || e.contains("windoww"), "{e}");
+        }
+        let e = EstimatorConfig::from_toml_str("[vio.smoother.solver]\nmax_iterations = 1.5\n")
+            .unwrap_err();
+        assert!(e.to_string().contains("vio.smoother"), "{e}");
+    }
 }

@@ -67,7 +67,12 @@ pub fn build_estimator_for(
             "the log has no {what} calibration; choose the other front-end or set vio.enabled = false"
         ))
     })?;
-    let vio = pipeline::VioPipeline::new(cfg.vio.clone(), info, nalgebra::Vector3::from(cfg.d_ba))
-        .map_err(EstimatorError::Vio)?;
+    let vio = pipeline::VioPipeline::new(
+        cfg.vio.clone(),
+        info,
+        nalgebra::Vector3::from(cfg.d_ba),
+        nalgebra::Vector3::from(cfg.height.p_rinb),
+    )
+    .map_err(EstimatorError::Vio)?;
     Ok(est.with_vio(Box::new(vio)))
 }

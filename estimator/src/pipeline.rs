@@ -28,6 +28,17 @@
 //!    the ground plane from the range ([`ftq_frontends::triangulation::triangulate_ground`],
 //!    paper eq. 13) with the frame's pose.
 //!
+//! # Range-sensor lever arm
+//!
+//! The range sensor sits at `p_rinb` from the c.g. (`height.p_rinb`, body axes; ftq-sim's
+//! default is 3 cm below) and measures the slant range `r` along `-z_B` from there, so the
+//! ground is at `z_g = p_z + (R_WB p_rinb)_z - r R_33`. The `ground_pose` triangulation hands
+//! ftq-frontends the equivalent range from the c.g. ([`range_from_body_origin`]). The smoother's
+//! body is the IMU (at `d_ba`), so its range factor (`p_z + (R o)_z - h - l_z`, ftq-factors) and
+//! its landmark initializer ([`ground_initializer`]) get the lever arm `o = p_rinb - d_ba`
+//! ([`range_offset_in_imu`]; [`VioPipeline::smoother_config`] shows it). The lever arm comes
+//! from the vehicle only: `vio.smoother.range_factor.offset_in_body` must be left unset.
+//!
 //! A frame with fewer than `min_inliers` supported observations gives no pose; after
 //! `max_failed_frames` such frames the pipeline reports [`VioOutput::Lost`], drops its landmarks
 //! and front-end tracks, and re-initializes from the fused prior (so the world frame continues).
@@ -73,7 +84,9 @@ pub struct VioConfig {
     /// Pose back-end.
     pub backend: BackendKind,
     /// Configuration of the sliding-window smoother (`backend = "smoother"`): window, solver,
-    /// every factor weight, `range_factor.enabled` for the range ablation.
+    /// every factor weight, `range_factor.enabled` for the range ablation. Keys left out take
+    /// the estimator's defaults ([`default_smoother_config`]), not ftq-factors' own.
+    #[serde(deserialize_with = "smoother_over_defaults")]
     pub smoother: ftq_factors::smoother::SmootherConfig,
     /// Run the VIO at all (off: attitude from the CF, height from range, horizontal dead
     /// reckoning only).
@@ -125,7 +138,7 @@ impl Default for VioConfig {
     fn default() -> Self {
         VioConfig {
             backend: BackendKind::GroundPose,
-            smoother: ftq_factors::smoother::SmootherConfig::default(),
+            smoother: default_smoother_config(),
             enabled: true,
             frontend: FrontendKind::Frames,
             max_failed_frames: 5,
@@ -149,6 +162,52 @@ impl Default for VioConfig {
             redetect_below: 70,
         }
     }
+}
+
+/// The smoother settings of the estimator: ftq-factors' defaults (the paper's window of 10
+/// keyframes, dogleg with the Schur complement, range weight 10) except for what it costs per
+/// frame, measured on the 30 s spinning-hover replays (estimator README, "Smoother cost"):
+/// - `solver.max_iterations = 1`: one dogleg step per frame. The window is warm-started from
+///   the previous solve and the IMU prediction, so every state gets a step at each of the
+///   ~13 frames it spends in the window; the 2nd and 3rd steps changed the ATE by < 1 %;
+/// - `window.recent_frames = 1`: one non-keyframe besides the keyframes (the newest frame);
+/// - `range_factor.max_landmarks_per_frame = 10`: a frame's one range reading enters as 10
+///   range-height residuals instead of one per observed landmark (~75): the same height
+///   constraint, counted fewer times.
+pub fn default_smoother_config() -> ftq_factors::smoother::SmootherConfig {
+    let mut c = ftq_factors::smoother::SmootherConfig::default();
+    c.solver.max_iterations = 1;
+    c.window.recent_frames = 1;
+    c.range_factor.max_landmarks_per_frame = 10;
+    c
+}
+
+/// Deserialize `vio.smoother` over [`default_smoother_config`]: the given keys replace the
+/// defaults' (tables merged key by key), unknown keys stay errors.
+fn smoother_over_defaults<'de, D>(d: D) -> Result<ftq_factors::smoother::SmootherConfig, D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    use serde::de::Error;
+    fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+        match (base, over) {
+            (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+                for (k, v) in o {
+                    match b.get_mut(&k) {
+                        Some(bv) => merge(bv, v),
+                        None => {
+                            b.insert(k, v);
+                        }
+                    }
+                }
+            }
+            (b, o) => *b = o,
+        }
+    }
+    let given = serde_json::Value::deserialize(d)?;
+    let mut base = serde_json::to_value(default_smoother_config()).map_err(D::Error::custom)?;
+    merge(&mut base, given);
+    serde_json::from_value(base).map_err(|e| D::Error::custom(format!("vio.smoother: {e}")))
 }
 
 impl VioConfig {
@@ -182,6 +241,13 @@ impl VioConfig {
         }
         if self.klt_windows.len() > 4 || self.klt_max_iters == 0 || self.max_features == 0 {
             return Err("vio.klt_windows (<= 4 levels), vio.klt_max_iters and vio.max_features must be >= 1".into());
+        }
+        if self.smoother.range_factor.offset_in_body != [0.0; 3] {
+            return Err(format!(
+                "vio.smoother.range_factor.offset_in_body is derived from the vehicle (height.p_rinb - d_ba); \
+                 leave it unset and set height.p_rinb instead (got {:?})",
+                self.smoother.range_factor.offset_in_body
+            ));
         }
         if self.events_per_frame == 0 || self.iterations == 0 || self.max_landmarks == 0 {
             return Err(
@@ -309,6 +375,54 @@ fn yaw_between(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
     d[(1, 0)].atan2(d[(0, 0)])
 }
 
+/// The range factor's lever arm in the smoother's body frame. The smoother's body is the IMU
+/// point, `p_IMU = p_cg + R_WB d_ba`, and the range sensor sits at `p_cg + R_WB p_rinb`, so
+/// relative to the IMU (body axes) the sensor is at `p_rinb - d_ba`.
+pub fn range_offset_in_imu(p_rinb: &Vector3<f64>, d_ba: &Vector3<f64>) -> Vector3<f64> {
+    p_rinb - d_ba
+}
+
+/// The slant range `r0` a sensor at the body origin would measure to the ground plane that a
+/// sensor at `p_rinb` (body axes) measures at slant range `r`, both along `-z_B`: the plane
+/// is at `z_g = p_z + (R_WB p_rinb)_z - r R_33`, so `r0 = r - (R_WB p_rinb)_z / R_33`. `None`
+/// when the beam does not point down or `r0` is not positive.
+#[allow(non_snake_case)]
+pub fn range_from_body_origin(r: f64, R_WB: &Matrix3<f64>, p_rinb: &Vector3<f64>) -> Option<f64> {
+    let r33 = R_WB[(2, 2)];
+    if !(r33 > 1e-6 && r.is_finite()) {
+        return None;
+    }
+    let r0 = r - (R_WB * p_rinb).z / r33;
+    (r0 > 0.0).then_some(r0)
+}
+
+/// Landmark initializer of the smoother: the pixel's ray from the camera meets the ground
+/// plane below the range sensor. With the smoother's (IMU) body state `(R, p)`, the sensor at
+/// `s = p + R o` (`o`: [`range_offset_in_imu`]) and the sensor's height `h = r cos(theta)
+/// cos(phi)` above the ground, the plane is `z_g = s_z - h`; the camera centre is
+/// `c = p + R p_CinB`, the ray `d = R R_BC b_C`, and the landmark `c + lambda d` with
+/// `lambda = (z_g - c_z) / d_z > 0`.
+pub fn ground_initializer<'a, C: ftq_core::camera::Camera>(
+    camera: &'a C,
+    ext: &'a Extrinsic,
+    offset: &'a Vector3<f64>,
+) -> impl FnMut(&ftq_factors::smoother::LandmarkRequest) -> Option<Vector3<f64>> + 'a {
+    move |req| {
+        let h = req.height_m?;
+        let b_c = camera.unproject(&req.pixel)?;
+        let r = &req.state.R_WB;
+        let p = &req.state.p_BinW;
+        let z_g = p.z + (r * offset).z - h;
+        let c = p + r * ext.p_CinB;
+        let d = r * ext.R_BC * b_c;
+        if d.z > -1e-9 {
+            return None;
+        }
+        let lambda = (z_g - c.z) / d.z;
+        (lambda > 0.0 && lambda.is_finite()).then(|| c + d * lambda)
+    }
+}
+
 enum AnyFrontend {
     Frames(Box<FrameFrontend>),
     Events(Box<EventFrontend>),
@@ -342,6 +456,11 @@ pub struct VioPipeline {
     timings: VioTimings,
     camera: std::sync::Arc<ftq_core::camera::AnyCamera>,
     d_ba: Vector3<f64>,
+    /// Range-sensor position in the c.g. body frame (`height.p_rinb`).
+    p_rinb: Vector3<f64>,
+    /// The smoother's configuration with the range factor's lever arm set
+    /// (`offset_in_body = p_rinb - d_ba`, the sensor in the smoother's IMU body frame).
+    smoother_cfg: ftq_factors::smoother::SmootherConfig,
     smoother: Option<ftq_factors::smoother::Smoother<ftq_core::camera::AnyCamera>>,
     /// IMU samples not yet given to the smoother (`backend = "smoother"` only).
     smoother_imu: Vec<ImuSample>,
@@ -362,9 +481,24 @@ struct Scratch {
 
 impl VioPipeline {
     /// A pipeline for the camera `info` (the frame camera, or the event camera for events).
-    /// `d_ba` is the IMU lever arm (the smoother's body is the IMU).
-    pub fn new(cfg: VioConfig, info: &CameraInfo, d_ba: Vector3<f64>) -> Result<Self, String> {
+    /// `d_ba` is the IMU lever arm (the smoother's body is the IMU) and `p_rinb` the range
+    /// sensor's position, both from the c.g. in body axes (`EstimatorConfig::d_ba`,
+    /// `height.p_rinb`): the range factor's lever arm in the smoother's IMU body frame is
+    /// `p_rinb - d_ba` ([`range_offset_in_imu`]).
+    pub fn new(
+        cfg: VioConfig,
+        info: &CameraInfo,
+        d_ba: Vector3<f64>,
+        p_rinb: Vector3<f64>,
+    ) -> Result<Self, String> {
         cfg.validate()?;
+        if !(d_ba.iter().chain(p_rinb.iter()).all(|v| v.is_finite())) {
+            return Err(format!(
+                "d_ba {d_ba:?} and the range sensor position {p_rinb:?} must be finite"
+            ));
+        }
+        let mut smoother_cfg = cfg.smoother.clone();
+        smoother_cfg.range_factor.offset_in_body = range_offset_in_imu(&p_rinb, &d_ba).into();
         let defaults = TrackerParams::default();
         let tracker = TrackerParams {
             fast_threshold: cfg.fast_threshold,
@@ -419,6 +553,8 @@ impl VioPipeline {
             focal_px,
             camera,
             d_ba,
+            p_rinb,
+            smoother_cfg,
             smoother: None,
             smoother_imu: Vec::new(),
             imu: Vec::new(),
@@ -436,6 +572,12 @@ impl VioPipeline {
     /// Per-stage wall-clock times so far (see [`crate::timing`]).
     pub fn timing(&self) -> VioTimings {
         self.timings
+    }
+
+    /// The smoother configuration the back-end runs with (`vio.smoother` with the range
+    /// factor's lever arm set from the vehicle).
+    pub fn smoother_config(&self) -> &ftq_factors::smoother::SmootherConfig {
+        &self.smoother_cfg
     }
 
     /// Number of landmarks in the map.
@@ -618,9 +760,9 @@ impl VioPipeline {
             }
             let p_l = match range {
                 // Range: intersect the ray with the ground plane (paper eq. 13).
-                Some(r) => {
-                    triangulate_ground(&o.bearing, &r_wb, &p_tri, &self.ext, r).map(|l| l.p_LinW)
-                }
+                Some(r) => range_from_body_origin(r, &r_wb, &self.p_rinb).and_then(|r0| {
+                    triangulate_ground(&o.bearing, &r_wb, &p_tri, &self.ext, r0).map(|l| l.p_LinW)
+                }),
                 // No range (e.g. EuRoC): a point at the default depth along the ray.
                 None => {
                     let c = p_tri + r_wb * self.ext.p_CinB;
@@ -692,7 +834,7 @@ impl VioPipeline {
         sc: &mut Scratch,
     ) -> VioOutput {
         use ftq_factors::imu::{ImuBias, NavState};
-        use ftq_factors::smoother::{FrameInput, Smoother, ground_plane_initializer};
+        use ftq_factors::smoother::{FrameInput, Smoother};
         let r = prior.q_WB.to_rotation_matrix().into_inner();
         let ext_imu = Extrinsic {
             R_BC: self.ext.R_BC,
@@ -713,7 +855,7 @@ impl VioPipeline {
                 v_BinW: prior.v_BinW + r * prior.omega_B.cross(&self.d_ba),
             };
             match Smoother::new(
-                self.cfg.smoother.clone(),
+                self.smoother_cfg.clone(),
                 self.camera.clone(),
                 ext_imu,
                 init,
@@ -733,7 +875,9 @@ impl VioPipeline {
             range_m: if self.cfg.use_range { range } else { None },
             roll_pitch: Some((roll, pitch)),
         };
-        let mut initializer = ground_plane_initializer(self.camera.clone(), ext_imu);
+        let offset = Vector3::from(self.smoother_cfg.range_factor.offset_in_body);
+        let camera = self.camera.clone();
+        let mut initializer = ground_initializer(camera.as_ref(), &ext_imu, &offset);
         let res = self
             .smoother
             .as_mut()
@@ -743,6 +887,23 @@ impl VioPipeline {
             self.timings.smoother_prepare_s += est.time_prepare.as_secs_f64();
             self.timings.smoother_solve_s += est.time_solve.as_secs_f64();
             self.timings.smoother_post_s += est.time_post.as_secs_f64();
+            let w = &mut self.timings.smoother_work;
+            w.updates += 1;
+            w.keyframes += u64::from(est.keyframe);
+            w.window_frames += est.frames as u64;
+            w.landmarks += est.landmarks as u64;
+            w.reprojection_factors += est.reprojection_factors as u64;
+            w.range_factors += est.range_factors as u64;
+            if let Some(s) = &est.summary {
+                w.iterations += s.iterations as u64;
+            }
+            if let Some(f) = &est.fast_summary {
+                w.linearize_s += f.time_linearize.as_secs_f64();
+                w.schur_s += f.time_schur.as_secs_f64();
+                w.factorize_s += f.time_factorize.as_secs_f64();
+                w.dogleg_s += f.time_dogleg.as_secs_f64();
+                w.cost_s += f.time_cost.as_secs_f64();
+            }
         }
         match res {
             Some(Ok(est)) if est.reprojection_factors >= self.cfg.min_inliers => {
@@ -874,6 +1035,84 @@ mod tests {
                 j.column(k)
             );
         }
+    }
+
+    /// A tilted vehicle over the ground `z = 0` with the range sensor off the c.g.: the slant
+    /// range of ftq-sim's sensor model, turned into a height by roll / pitch as the smoother
+    /// does, zeroes the range-height residual of a ground landmark only with the lever arm the
+    /// pipeline sets (`p_rinb - d_ba` from the IMU body); the old offset 0 leaves centimetres.
+    /// The smoother's landmark initializer and the `ground_pose` triangulation put a landmark
+    /// seen in the image on the ground plane.
+    #[test]
+    fn range_lever_arm_from_the_vehicle() {
+        use ftq_factors::range_height::{height_from_range, range_height_jacobians};
+        use ftq_factors::smoother::LandmarkRequest;
+        use ftq_solver::SE3;
+        let info = ftq_core::camera::reference_frame_camera();
+        let d_ba = Vector3::from(ftq_core::vehicle::VehicleParams::default().d_ba);
+        let p_rinb = Vector3::new(0.04, -0.02, -0.03);
+        let cfg = VioConfig {
+            backend: BackendKind::Smoother,
+            ..VioConfig::default()
+        };
+        let vio = VioPipeline::new(cfg.clone(), &info, d_ba, p_rinb).unwrap();
+        let o = Vector3::from(vio.smoother_config().range_factor.offset_in_body);
+        assert_eq!(o, p_rinb - d_ba);
+        let q = UnitQuaternion::from_euler_angles(0.2, -0.15, 0.9);
+        let r = q.to_rotation_matrix().into_inner();
+        let p_cg = Vector3::new(0.3, -0.2, 2.0);
+        let p_imu = p_cg + r * d_ba;
+        let (rho, _) = ftq_sim::range::slant_range(&p_cg, &q, &p_rinb).unwrap();
+        let (roll, pitch, _) = q.euler_angles();
+        let h = height_from_range(rho, roll, pitch);
+        let pose = SE3::new(r, p_imu);
+        let l = Vector3::new(0.7, 0.1, 0.0);
+        let (res, _, _) = range_height_jacobians(&pose, &l, h, &o);
+        assert!(res.abs() < 1e-12, "residual {res} with the lever arm");
+        let (res0, _, _) = range_height_jacobians(&pose, &l, h, &Vector3::zeros());
+        assert!(res0.abs() > 0.01, "residual {res0} with offset 0");
+
+        // The smoother's initializer, from a pixel of a ground point.
+        let cam = ftq_core::camera::AnyCamera::from_info(&info).unwrap();
+        let ext = Extrinsic::from_info(&info).unwrap();
+        let ext_imu = Extrinsic {
+            R_BC: ext.R_BC,
+            p_CinB: ext.p_CinB - d_ba,
+        };
+        let c = p_cg + r * ext.p_CinB;
+        let l_true = c + Vector3::new(0.4, -0.3, -c.z);
+        let pc = ext.body_to_camera(&(r.transpose() * (l_true - p_cg)));
+        let px = ftq_core::camera::Camera::project(&cam, &pc).unwrap();
+        let req = LandmarkRequest {
+            track_id: 1,
+            pixel: px,
+            state: ftq_factors::imu::NavState {
+                R_WB: r,
+                p_BinW: p_imu,
+                v_BinW: Vector3::zeros(),
+            },
+            height_m: Some(h),
+        };
+        let mut init = ground_initializer(&cam, &ext_imu, &o);
+        let l_est = init(&req).unwrap();
+        assert!((l_est - l_true).norm() < 1e-6, "{l_est:?} vs {l_true:?}");
+        let zero = Vector3::zeros();
+        let mut init0 = ground_initializer(&cam, &ext_imu, &zero);
+        assert!((init0(&req).unwrap() - l_true).norm() > 0.01);
+
+        // ground_pose: the equivalent range from the c.g. for the frontends' triangulation.
+        let b = pc.normalize();
+        let r0 = range_from_body_origin(rho, &r, &p_rinb).unwrap();
+        let tri = triangulate_ground(&b, &r, &p_cg, &ext, r0).unwrap();
+        assert!((tri.p_LinW - l_true).norm() < 1e-9, "{:?}", tri.p_LinW);
+        let tri_old = triangulate_ground(&b, &r, &p_cg, &ext, rho).unwrap();
+        assert!((tri_old.p_LinW - l_true).norm() > 0.01);
+
+        // The lever arm is the vehicle's, not a free config value.
+        let mut bad = cfg;
+        bad.smoother.range_factor.offset_in_body = [0.0, 0.0, 0.1];
+        let e = VioPipeline::new(bad, &info, d_ba, p_rinb).err().unwrap();
+        assert!(e.contains("offset_in_body"), "{e}");
     }
 
     #[test]

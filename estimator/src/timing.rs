@@ -139,6 +139,29 @@ impl fmt::Display for StageTimes {
             }
         }
         line(f, "wall", self.wall_s)?;
+        let w = &self.vio.smoother_work;
+        if w.updates > 0 {
+            let m = |x: u64| w.mean(x as f64);
+            let ms = |x: f64| 1e3 * w.mean(x);
+            writeln!(
+                f,
+                "smoother per update ({} updates, {:.0}% keyframes): {:.1} frames, {:.1} landmarks, \
+                 {:.1} reprojection + {:.1} range residuals, {:.2} iterations; solve ms: \
+                 linearize {:.3}, schur {:.3}, factorize {:.3}, dogleg {:.3}, trial cost {:.3}",
+                w.updates,
+                100.0 * m(w.keyframes),
+                m(w.window_frames),
+                m(w.landmarks),
+                m(w.reprojection_factors),
+                m(w.range_factors),
+                m(w.iterations),
+                ms(w.linearize_s),
+                ms(w.schur_s),
+                ms(w.factorize_s),
+                ms(w.dogleg_s),
+                ms(w.cost_s),
+            )?;
+        }
         write!(
             f,
             "{} frames, {:.3} s of sensor time in {:.3} s wall: {:.1}x real time",
@@ -196,6 +219,23 @@ mod tests {
             assert!(s.contains(name), "{name} missing in\n{s}");
         }
         assert!(s.contains("2.0x real time"), "{s}");
+        assert!(!s.contains("smoother per update"), "{s}");
+        let mut t2 = t;
+        t2.vio.smoother_work = crate::vio::SmootherWork {
+            updates: 4,
+            keyframes: 1,
+            window_frames: 40,
+            iterations: 8,
+            factorize_s: 0.004,
+            ..Default::default()
+        };
+        let s2 = t2.to_string();
+        assert!(
+            s2.contains("(4 updates, 25% keyframes): 10.0 frames")
+                && s2.contains("2.00 iterations")
+                && s2.contains("factorize 1.000"),
+            "{s2}"
+        );
         // 0.5 s over 100 frames = 5 ms per frame, 50 % of the wall.
         assert!(s.contains("5.0000") && s.contains("50.0%"), "{s}");
         assert_eq!(StageTimes::default().realtime_factor(), f64::INFINITY);

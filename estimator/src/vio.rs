@@ -70,6 +70,45 @@ pub struct VioTimings {
     pub smoother_post_s: f64,
     /// Frame times processed (frames, or event frames).
     pub frames: u64,
+    /// What the smoother back-end did (`backend = "smoother"`; zero otherwise).
+    pub smoother_work: SmootherWork,
+}
+
+/// Size of the smoother's problems and the split of its solve time, summed over its updates
+/// (divide by [`SmootherWork::updates`] for means; see [`SmootherWork::mean`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SmootherWork {
+    /// Smoother updates (frames given to the smoother that it solved).
+    pub updates: u64,
+    /// Of those, keyframes.
+    pub keyframes: u64,
+    /// Frames in the window, landmarks in the optimization, reprojection and range residuals,
+    /// dogleg iterations (sums over the updates).
+    pub window_frames: u64,
+    pub landmarks: u64,
+    pub reprojection_factors: u64,
+    pub range_factors: u64,
+    pub iterations: u64,
+    /// Fast back-end split of the solve (s): residuals + Jacobians + accumulation, landmark
+    /// elimination, Cholesky of the reduced system + back-substitution, dogleg step, trial
+    /// costs.
+    pub linearize_s: f64,
+    pub schur_s: f64,
+    pub factorize_s: f64,
+    pub dogleg_s: f64,
+    pub cost_s: f64,
+}
+
+impl SmootherWork {
+    /// `sum / updates` (0 without updates).
+    pub fn mean(&self, sum: f64) -> f64 {
+        if self.updates == 0 {
+            0.0
+        } else {
+            sum / self.updates as f64
+        }
+    }
 }
 
 impl VioTimings {
