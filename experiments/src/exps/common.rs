@@ -44,7 +44,8 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, s)
 }
 
-/// "0.42 +- 0.03 m" over the flights that did not crash, with "k/n crashed" when some did.
+/// "0.42 +- 0.03 m (3 flights)" over the flights that did not crash, with "k/n crashed" when
+/// some did; one flight is "0.42 m (1 flight)" (no spread to show).
 pub fn rmse_cell(flights: &[&FlightSummary]) -> String {
     let n = flights.len();
     if n == 0 {
@@ -60,10 +61,17 @@ pub fn rmse_cell(flights: &[&FlightSummary]) -> String {
         return format!("crash ({crashed}/{n})");
     }
     let (m, s) = mean_std(&ok);
-    if crashed > 0 {
-        format!("{m:.2} +- {s:.2} m ({crashed}/{n} crashed)")
+    let value = if ok.len() == 1 {
+        format!("{m:.2} m")
     } else {
         format!("{m:.2} +- {s:.2} m")
+    };
+    if crashed > 0 {
+        format!("{value} ({crashed}/{n} crashed)")
+    } else if n == 1 {
+        format!("{value} (1 flight)")
+    } else {
+        format!("{value} ({n} flights)")
     }
 }
 
@@ -82,5 +90,38 @@ mod tests {
         assert_eq!(md, "| a | b |\n| --- | --- |\n| 1 | 2 |\n");
         let csv = csv_table(&["a", "b"], &[vec!["1,5".into(), "2".into()]]);
         assert_eq!(csv, "a,b\n\"1,5\",2\n");
+    }
+
+    #[test]
+    fn rmse_cells_say_how_many_flights() {
+        let f = |rmse_m: f64, crashed: bool| FlightSummary {
+            scenario: "hover".into(),
+            camera: "frames".into(),
+            env_lux: 500.0,
+            controller: "ndi".into(),
+            estimator: crate::flight::EstimatorMode::Onboard,
+            seed: 1,
+            crashed,
+            crash_reason: None,
+            crash_t_s: None,
+            rmse_m,
+            max_error_m: rmse_m,
+            ate_m: 0.0,
+            spin_rate_rad_s: 21.0,
+            sim_s: 19.0,
+            wall_s: 1.0,
+            frames: 1,
+            tracking_losses: 0,
+            exposure_ms: None,
+            event_rate_per_s: None,
+            log_messages: 0,
+            log_path: None,
+        };
+        let (a, b, c) = (f(0.2, false), f(0.4, false), f(9.0, true));
+        assert_eq!(rmse_cell(&[]), "-");
+        assert_eq!(rmse_cell(&[&a]), "0.20 m (1 flight)");
+        assert_eq!(rmse_cell(&[&a, &b]), "0.30 +- 0.10 m (2 flights)");
+        assert_eq!(rmse_cell(&[&a, &c]), "0.20 m (1/2 crashed)");
+        assert_eq!(rmse_cell(&[&c, &c]), "crash (2/2)");
     }
 }
