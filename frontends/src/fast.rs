@@ -26,6 +26,9 @@
 
 use crate::image::GrayImage;
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
 /// Circle offsets `(dx, dy)` in OpenCV's order.
 pub const CIRCLE: [(isize, isize); 16] = [
     (0, 3),
@@ -102,6 +105,40 @@ fn offsets(stride: usize) -> [isize; 16] {
         o[k] = dx + dy * stride as isize;
     }
     o
+}
+
+/// Corners (before suppression) like [`corners_impl`], with the AVX2 segment test on chunks of
+/// 32 pixels (the last chunk of a row overlaps the one before; its repeated lanes are
+/// masked). Needs `w >= 38`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn corners_simd(img: &GrayImage, threshold: u8) -> (Vec<(usize, usize, u8)>, Vec<u8>) {
+    let (w, h) = (img.width(), img.height());
+    assert!(w >= 38 && h >= 7);
+    let data = img.data();
+    let off = offsets(w);
+    let mut scores = vec![0u8; w * h];
+    let mut found: Vec<(usize, usize, u8)> = Vec::new();
+    for y in 3..h - 3 {
+        let mut x0 = 3;
+        while x0 < w - 3 {
+            let xs = x0.min(w - 3 - 32);
+            // SAFETY: AVX2 is present (target feature); 3 <= y <= h - 4 and
+            // 3 <= xs <= w - 35, so the circles of the 32 pixels are inside the image.
+            // The overlapping lanes of a last chunk get the same scores again.
+            let i0 = y * w + xs;
+            let sc: &mut [u8; 32] = (&mut scores[i0..i0 + 32]).try_into().expect("32 bytes");
+            let mut m = unsafe { avx2::segment_test32(data, i0, &off, threshold, sc) };
+            m &= u32::MAX << (x0 - xs);
+            while m != 0 {
+                let x = xs + m.trailing_zeros() as usize;
+                m &= m - 1;
+                found.push((x, y, sc[x - xs]));
+            }
+            x0 = xs + 32;
+        }
+    }
+    (found, scores)
 }
 
 /// Full segment test at buffer index `i` of a pixel that passed the quick test (>= 3 px from
@@ -203,12 +240,6 @@ fn corners_impl(img: &GrayImage, threshold: u8) -> (Vec<(usize, usize, u8)>, Vec
     (found, scores)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn corners_avx2(img: &GrayImage, threshold: u8) -> (Vec<(usize, usize, u8)>, Vec<u8>) {
-    corners_impl(img, threshold)
-}
-
 /// FAST-9 corners of `img` for `threshold` (clamped to 0..=255), with or without 3x3
 /// non-maximum suppression; the same set as OpenCV's `FAST(img, kp, threshold, nms)` with
 /// `TYPE_9_16`, in row-major order. Without suppression the score is still reported.
@@ -216,19 +247,33 @@ fn corners_avx2(img: &GrayImage, threshold: u8) -> (Vec<(usize, usize, u8)>, Vec
 /// Speed: a strong necessary condition is tested on whole rows (vectorised, an AVX2 build when
 /// the CPU has it); the full segment test and the score run only on the pixels that pass.
 pub fn detect(img: &GrayImage, threshold: u8, nonmax_suppression: bool) -> Vec<Corner> {
+    detect_with(img, threshold, nonmax_suppression, true)
+}
+
+/// [`detect`] with the AVX2 segment test allowed (`simd`, when the CPU has it and the image is
+/// at least 38 px wide) or not; the corner sets are identical.
+pub(crate) fn detect_with(
+    img: &GrayImage,
+    threshold: u8,
+    nonmax_suppression: bool,
+    simd: bool,
+) -> Vec<Corner> {
     let (w, h) = (img.width(), img.height());
     if w < 7 || h < 7 {
         return Vec::new();
     }
     #[cfg(target_arch = "x86_64")]
-    let (found, scores) = if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
-        unsafe { corners_avx2(img, threshold) }
+    let (found, scores) = if simd && w >= 38 && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked above).
+        unsafe { corners_simd(img, threshold) }
     } else {
         corners_impl(img, threshold)
     };
     #[cfg(not(target_arch = "x86_64"))]
-    let (found, scores) = corners_impl(img, threshold);
+    let (found, scores) = {
+        let _ = simd;
+        corners_impl(img, threshold)
+    };
     if !nonmax_suppression {
         return found
             .into_iter()
@@ -526,5 +571,28 @@ mod tests {
             per[(c.y as usize * 2 / 80) * 4 + c.x as usize * 4 / 120] += 1;
         }
         assert!(per.iter().all(|&n| n >= 2), "{per:?}");
+    }
+
+    #[test]
+    fn simd_and_scalar_detectors_agree() {
+        for (w, h, seed) in [(376, 60, 21), (64, 40, 22), (38, 20, 23), (45, 9, 24)] {
+            // Smooth-ish noise: many candidates, corners of all scores.
+            let img = noise_image(w, h, seed);
+            let blur = GrayImage::from_fn(w, h, |x, y| {
+                let (x1, y1) = ((x + 1).min(w - 1), (y + 1).min(h - 1));
+                ((img.get(x, y) as u32 + img.get(x1, y) as u32 + img.get(x, y1) as u32) / 3) as u8
+            });
+            for im in [&img, &blur] {
+                for t in [0u8, 5, 18, 60, 255] {
+                    for nms in [false, true] {
+                        assert_eq!(
+                            detect_with(im, t, nms, true),
+                            detect_with(im, t, nms, false),
+                            "{w}x{h} t {t} nms {nms}"
+                        );
+                    }
+                }
+            }
+        }
     }
 }
