@@ -234,7 +234,7 @@ pub(crate) fn imu_residual(
     let g = pim.params().gravity;
     let rit = ti.r.transpose();
     let e = c.delta_R.transpose() * rit * tj.r;
-    let r_r = so3::log(&e);
+    let r_r = ftq_solver::manifold::rot_log(&e);
     let d_p = tj.p - ti.p - vi * t - 0.5 * g * t * t;
     let d_v = vj - vi - g * t;
     let q_p = rit * d_p;

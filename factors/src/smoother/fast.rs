@@ -240,24 +240,6 @@ fn robustify<const R: usize, const K: usize>(
     rho
 }
 
-/// `M[r0.., c0..] += sign * blk` for a block of a column-major `nf x nf` matrix.
-#[inline(always)]
-fn add_block<const R: usize, const C: usize>(
-    m: &mut [f64],
-    nf: usize,
-    r0: usize,
-    c0: usize,
-    blk: &SMatrix<f64, R, C>,
-    sign: f64,
-) {
-    for (c, src) in blk.as_slice().chunks_exact(R).enumerate() {
-        let col = &mut m[(c0 + c) * nf + r0..(c0 + c) * nf + r0 + R];
-        for (v, b) in col.iter_mut().zip(src) {
-            *v += sign * b;
-        }
-    }
-}
-
 /// `M[r0..r0 + 6, c0..c0 + 6] -= x y^T` for 6x3 blocks `x`, `y` (one Schur update), without a
 /// temporary.
 #[inline(always)]
@@ -269,6 +251,31 @@ fn sub_outer_6x3(m: &mut [f64], nf: usize, r0: usize, c0: usize, x: &M6x3, y: &M
             .expect("6 rows");
         let (y0, y1, y2) = (y[(c, 0)], y[(c, 1)], y[(c, 2)]);
         for r in 0..6 {
+            col[r] -= xs[r] * y0 + xs[6 + r] * y1 + xs[12 + r] * y2;
+        }
+    }
+}
+
+/// `M[o..o + 6, o..o + 6] += blk` (a diagonal block; its upper part is written but not read).
+#[inline(always)]
+fn add_lower_6x6(m: &mut [f64], nf: usize, o: usize, blk: &M6) {
+    for (c, src) in blk.as_slice().chunks_exact(6).enumerate() {
+        let col = &mut m[(o + c) * nf + o..(o + c) * nf + o + 6];
+        for (v, b) in col.iter_mut().zip(src) {
+            *v += b;
+        }
+    }
+}
+
+/// The lower triangle of `M[o..o + 6, o..o + 6] -= x y^T` (a diagonal block of the Schur
+/// update, `x y^T` symmetric).
+#[inline(always)]
+fn sub_outer_6x3_lower(m: &mut [f64], nf: usize, o: usize, x: &M6x3, y: &M6x3) {
+    let xs = x.as_slice();
+    for c in 0..6 {
+        let col = &mut m[(o + c) * nf + o..(o + c) * nf + o + 6];
+        let (y0, y1, y2) = (y[(c, 0)], y[(c, 1)], y[(c, 2)]);
+        for r in c..6 {
             col[r] -= xs[r] * y0 + xs[6 + r] * y1 + xs[12 + r] * y2;
         }
     }
@@ -561,7 +568,10 @@ impl<C: Camera> FastProblem<'_, C> {
     /// Linearize at `ws.state`: fills `A`, `g`, `B`, `C`; returns the cost.
     fn linearize(&self, ws: &mut FastWorkspace) -> f64 {
         let nf = ws.nf;
-        ws.a.iter_mut().for_each(|v| *v = 0.0);
+        // only the lower triangle of A is used (and the full diagonal 15x15 blocks are written)
+        for c in 0..nf {
+            ws.a[c * nf + c / 15 * 15..(c + 1) * nf].fill(0.0);
+        }
         ws.gf.iter_mut().for_each(|v| *v = 0.0);
         // every frame's own 15x15 block, widened by the factors below
         for (c, e) in ws.col_end.iter_mut().enumerate() {
@@ -671,7 +681,7 @@ impl<C: Camera> FastProblem<'_, C> {
                     gl += jl * e;
                 }
                 let o = 15 * link.frame;
-                add_block(&mut ws.a, nf, o, o, &hpp, 1.0);
+                add_lower_6x6(&mut ws.a, nf, o, &hpp);
                 for (q, v) in gp.iter().enumerate() {
                     ws.gf[o + q] += v;
                 }
@@ -687,7 +697,10 @@ impl<C: Camera> FastProblem<'_, C> {
     /// `ws.cinv`; false when a landmark block is singular.
     fn schur(&self, ws: &mut FastWorkspace) -> bool {
         let nf = ws.nf;
-        ws.s.copy_from_slice(&ws.a);
+        for c in 0..nf {
+            let r0 = c * nf + c / 15 * 15;
+            ws.s[r0..(c + 1) * nf].copy_from_slice(&ws.a[r0..(c + 1) * nf]);
+        }
         for (r, g) in ws.hf_gn.iter_mut().zip(&ws.gf) {
             *r = -g;
         }
@@ -707,8 +720,8 @@ impl<C: Camera> FastProblem<'_, C> {
                 for q in 0..6 {
                     ws.hf_gn[15 * fa + q] += r[q];
                 }
-                // diagonal block (full 6x6; the Cholesky reads the lower part)
-                sub_outer_6x3(&mut ws.s, nf, 15 * fa, 15 * fa, &ws.b[a], &ta);
+                // diagonal block (lower triangle)
+                sub_outer_6x3_lower(&mut ws.s, nf, 15 * fa, &ws.b[a], &ta);
                 for b in a + 1..s1 {
                     let fb = ws.links[b].frame;
                     // links are ordered by frame: fb > fa, the block (fb, fa) is in the lower part

@@ -11,7 +11,7 @@ use ftq_solver::{
     Factor, FactorGraph, Key, LinearSolverKind, NoiseModel, OptimizerKind, PriorFactor,
     RobustKernel, SE3, SolverError, SolverOptions, Summary, Termination, Values, VectorN, optimize,
 };
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{Rotation3, UnitQuaternion, Vector2, Vector3};
 
 use super::config::*;
 use super::fast::{FastProblem, FastSummary, FastWorkspace, ImuTerm};
@@ -147,6 +147,18 @@ type Counts = (usize, usize, usize);
 struct Landmark {
     p: Vector3<f64>,
     p_init: Vector3<f64>,
+}
+
+/// The pose `T_WB` of a frame state for the solvers, its rotation re-orthonormalized through a
+/// unit quaternion (Shepperd's extraction, then normalization: non-iterative; the window's
+/// rotations are products of rotations, orthonormal up to rounding, so this only removes
+/// accumulated rounding, like [`SE3::new`]'s iterative projection but at a fraction of its cost).
+fn pose_of(s: &NavState) -> SE3 {
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(s.R_WB));
+    SE3 {
+        r: q.to_rotation_matrix().into_inner(),
+        p: s.p_BinW,
+    }
 }
 
 fn kx(id: u64) -> Key<SE3> {
@@ -732,11 +744,7 @@ impl<C: Camera + 'static> Smoother<C> {
                     .iter()
                     .map(|f| [kx(f.id).id(), kv(f.id).id(), kb(f.id).id()])
                     .collect(),
-                poses: self
-                    .frames
-                    .iter()
-                    .map(|f| SE3::new(f.state.R_WB, f.state.p_BinW))
-                    .collect(),
+                poses: self.frames.iter().map(|f| pose_of(&f.state)).collect(),
                 vels: self.frames.iter().map(|f| f.state.v_BinW).collect(),
                 biases: self.frames.iter().map(|f| f.bias.to_vector()).collect(),
                 frame_factors,
@@ -797,7 +805,7 @@ impl<C: Camera + 'static> Smoother<C> {
             let mut graph = FactorGraph::new();
             let mut values = Values::new();
             for f in &self.frames {
-                values.insert(kx(f.id), SE3::new(f.state.R_WB, f.state.p_BinW));
+                values.insert(kx(f.id), pose_of(&f.state));
                 values.insert(kv(f.id), f.state.v_BinW);
                 values.insert(kb(f.id), f.bias.to_vector());
             }
