@@ -14,6 +14,9 @@
 //! - `replay::{frames,events}_{ground_pose,smoother}`: whole replays, default configuration
 //!   (the paper's front-end settings) with `vio.backend` set;
 //! - `replay::frames_fast_profile`: `configs/fast.toml` (cheaper KLT), `ground_pose`;
+//! - `replay::frames_smoother_3_iterations`: the smoother with ftq-factors' own per-frame
+//!   settings (3 dogleg iterations, 3 recent frames, a range residual per observation), the
+//!   estimator's settings before 2026-12-13 (baseline of `frames_smoother`, same run);
 //! - `replay::filters_only`: the frames log with the VIO off (CF + KFs), the baseline;
 //! - `cf_step`, `estimate_at`: one 200 Hz filter step and one controller query.
 //!
@@ -95,6 +98,14 @@ fn pool() -> &'static rayon::ThreadPool {
     })
 }
 
+/// The smoother's per-frame settings of ftq-factors (baseline for the estimator's defaults).
+fn factors_smoother_settings(cfg: &mut EstimatorConfig) {
+    let f = ftq_factors::smoother::SmootherConfig::default();
+    cfg.vio.smoother.solver.max_iterations = f.solver.max_iterations;
+    cfg.vio.smoother.window.recent_frames = f.window.recent_frames;
+    cfg.vio.smoother.range_factor.max_landmarks_per_frame = f.range_factor.max_landmarks_per_frame;
+}
+
 fn config(frontend: FrontendKind, backend: BackendKind, fast: bool, vio: bool) -> EstimatorConfig {
     let mut cfg = if fast {
         EstimatorConfig::from_toml_str(include_str!("../configs/fast.toml")).unwrap()
@@ -130,13 +141,20 @@ fn thread_cpu_s() -> Option<f64> {
 }
 
 fn report(frontend: FrontendKind, backend: BackendKind, fast: bool) {
-    let cfg = config(frontend, backend, fast, true);
-    let (rep, cpu) = run(&cfg);
+    report_cfg(
+        &config(frontend, backend, fast, true),
+        if fast { ", configs/fast.toml" } else { "" },
+    );
+}
+
+fn report_cfg(cfg: &EstimatorConfig, label: &str) {
+    let (frontend, backend) = (cfg.vio.frontend, cfg.vio.backend);
+    let (rep, cpu) = run(cfg);
     let t = rep.timing;
     eprintln!(
         "\n== {frontend:?}, backend {backend:?}{}: {} poses, ATE {:.4} m, yaw max {:.2} deg; \
          {:.1}x real time (wall), {}",
-        if fast { ", configs/fast.toml" } else { "" },
+        label,
         rep.stats.vio_poses,
         rep.score.map_or(f64::NAN, |s| s.ate_m),
         rep.score.map_or(f64::NAN, |s| s.yaw_err_max_deg),
@@ -157,6 +175,12 @@ fn main() {
         }
     }
     report(FrontendKind::Frames, BackendKind::GroundPose, true);
+    let mut base = config(FrontendKind::Frames, BackendKind::Smoother, false, true);
+    factors_smoother_settings(&mut base);
+    report_cfg(
+        &base,
+        ", ftq-factors' per-frame settings (3 iterations, 3 recent frames)",
+    );
     eprintln!();
     divan::main();
 }
@@ -176,6 +200,13 @@ mod replay {
     #[divan::bench(sample_count = 3, sample_size = 1)]
     fn frames_smoother() -> f64 {
         wall(FrontendKind::Frames, BackendKind::Smoother, false, true)
+    }
+
+    #[divan::bench(sample_count = 3, sample_size = 1)]
+    fn frames_smoother_3_iterations() -> f64 {
+        let mut cfg = config(FrontendKind::Frames, BackendKind::Smoother, false, true);
+        factors_smoother_settings(&mut cfg);
+        run(&cfg).0.wall_s
     }
 
     #[divan::bench(sample_count = 3, sample_size = 1)]
