@@ -71,7 +71,8 @@ impl WindowMotion {
     }
 }
 
-/// A normalised event frame (the raw votes stay in the builder: [`EventFrameBuilder::votes`]).
+/// A normalised event frame (the raw votes stay in the builder when it keeps them:
+/// [`EventFrameBuilder::keep_votes`]).
 #[derive(Debug, Clone)]
 pub struct EventFrame {
     pub t_ns: Nanos,
@@ -98,7 +99,13 @@ pub struct EventFrameBuilder {
     /// Unit bearing per pixel divided by its z (`(x/z, y/z)`), NaN where unprojection fails.
     rays: Vec<[f32; 2]>,
     proj: Projector,
+    /// Vote buffer: all zero between builds unless `keep_votes` (the normalisation pass clears
+    /// it while it reads it).
     votes: Vec<f32>,
+    /// Keep the votes of the last frame readable ([`EventFrameBuilder::votes`]).
+    keep_votes: bool,
+    /// The vote buffer may hold non-zero values (kept votes, or an interrupted build).
+    dirty: bool,
 }
 
 impl EventFrameBuilder {
@@ -121,7 +128,16 @@ impl EventFrameBuilder {
             rays,
             proj: Projector::new(&cam),
             votes: vec![0.0; w * h],
+            keep_votes: false,
+            dirty: false,
         }
+    }
+
+    /// Keep the raw votes of each built frame readable through [`EventFrameBuilder::votes`]
+    /// (default off: the normalisation pass then zeroes the buffer as it reads it, which saves
+    /// a separate clearing pass over it; the frames are the same either way).
+    pub fn keep_votes(&mut self, keep: bool) {
+        self.keep_votes = keep;
     }
 
     /// The camera.
@@ -129,7 +145,8 @@ impl EventFrameBuilder {
         &self.cam
     }
 
-    /// Polarity-weighted votes of the last built frame, row-major.
+    /// Polarity-weighted votes of the last built frame, row-major, when the builder keeps them
+    /// ([`EventFrameBuilder::keep_votes`]; all zero otherwise).
     pub fn votes(&self) -> &[f32] {
         &self.votes
     }
@@ -142,7 +159,6 @@ impl EventFrameBuilder {
         t_ref: Nanos,
         motion: Option<&WindowMotion>,
     ) -> Result<EventFrame, FrontendError> {
-        self.votes.fill(0.0);
         let (w, h) = (self.width, self.height);
         // One branch-free pass; the error search only runs when something is wrong.
         let mut bad = false;
@@ -172,16 +188,21 @@ impl EventFrameBuilder {
                 });
             }
         }
+        if let Some(m) = motion
+            && !events.is_empty()
+            && !(m.depth_m.is_finite() && m.depth_m > 0.0)
+        {
+            return Err(FrontendError::BadParameter {
+                name: "depth_m",
+                why: format!("scene depth must be positive, got {}", m.depth_m),
+            });
+        }
+        if self.dirty {
+            self.votes.fill(0.0);
+        }
+        self.dirty = true;
         match motion {
-            Some(m) if !events.is_empty() => {
-                if !(m.depth_m.is_finite() && m.depth_m > 0.0) {
-                    return Err(FrontendError::BadParameter {
-                        name: "depth_m",
-                        why: format!("scene depth must be positive, got {}", m.depth_m),
-                    });
-                }
-                self.vote_warped(events, t_ref, m)
-            }
+            Some(m) if !events.is_empty() => self.vote_warped(events, t_ref, m),
             _ => {
                 for e in events {
                     self.votes[e.y as usize * w + e.x as usize] +=
@@ -189,7 +210,9 @@ impl EventFrameBuilder {
                 }
             }
         }
-        Ok(self.finish(t_ref, events.len()))
+        let frame = self.finish(t_ref, events.len());
+        self.dirty = self.keep_votes;
+        Ok(frame)
     }
 
     /// Warp every event to `t_ref` with the fast path, one block of at most [`BLOCK`] events at a
@@ -365,7 +388,7 @@ impl EventFrameBuilder {
 
     /// Statistics (one pass, `f32` lanes summed into `f64` per block of 256 pixels) and 8-bit
     /// normalisation; AVX2 build when the CPU has it (identical results).
-    fn finish(&self, t_ns: Nanos, events: usize) -> EventFrame {
+    fn finish(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
@@ -378,30 +401,56 @@ impl EventFrameBuilder {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn finish_avx2(&self, t_ns: Nanos, events: usize) -> EventFrame {
+    fn finish_avx2(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
         self.finish_impl(t_ns, events)
     }
 
     #[inline(always)]
     #[allow(clippy::manual_clamp)] // max/min map NaN to 0 (clamp would keep it)
-    fn finish_impl(&self, t_ns: Nanos, events: usize) -> EventFrame {
+    #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
+    fn finish_impl(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
         let (mut s1, mut s2, mut n) = (0.0f64, 0.0f64, 0.0f64);
-        // Three short passes per block of 256 pixels (in L1), each vectorisable.
+        // One pass; per block of 256 pixels, 8 `f32` lanes each of `v`, `v^2` and `v != 0`,
+        // summed into `f64` per block.
         for block in self.votes.chunks(256) {
-            s1 += lane_sum(block, |v| v);
-            s2 += lane_sum(block, |v| v * v);
-            n += lane_sum(block, |v| if v != 0.0 { 1.0 } else { 0.0 });
+            let (mut a1, mut a2, mut an) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
+            let mut it = block.chunks_exact(8);
+            for l in &mut it {
+                for j in 0..8 {
+                    let v = l[j];
+                    a1[j] += v;
+                    a2[j] += v * v;
+                    an[j] += if v != 0.0 { 1.0 } else { 0.0 };
+                }
+            }
+            for &v in it.remainder() {
+                a1[0] += v;
+                a2[0] += v * v;
+                an[0] += if v != 0.0 { 1.0 } else { 0.0 };
+            }
+            let sum = |a: [f32; 8]| a.iter().map(|&v| v as f64).sum::<f64>();
+            s1 += sum(a1);
+            s2 += sum(a2);
+            n += sum(an);
         }
         let total = self.votes.len() as f64;
         let variance = s2 / total - (s1 / total).powi(2);
         let sigma = if n > 0.0 { (s2 / n).sqrt() as f32 } else { 1.0 };
         let k = 127.0 / (3.0 * sigma.max(1e-6));
         // Round to nearest (ties to even) by the 2^23 trick, vectorisable unlike `as u8`.
-        let data: Vec<u8> = self
-            .votes
-            .iter()
-            .map(|&v| round_u8((128.0 + v * k).max(0.0).min(255.0)))
-            .collect();
+        let mut data = vec![0u8; self.votes.len()];
+        let px = |v: f32| round_u8((128.0 + v * k).max(0.0).min(255.0));
+        if self.keep_votes {
+            for (d, &v) in data.iter_mut().zip(&self.votes) {
+                *d = px(v);
+            }
+        } else {
+            // Normalise and clear in the same pass (the lines are in cache once).
+            for (d, v) in data.iter_mut().zip(self.votes.iter_mut()) {
+                *d = px(*v);
+                *v = 0.0;
+            }
+        }
         EventFrame {
             t_ns,
             image: GrayImage::new(self.width, self.height, data).expect("sensor size"),
@@ -480,23 +529,6 @@ impl BlockSink for Voter {
             votes[i + w + 1] += w3[k];
         }
     }
-}
-
-/// `sum f(v)` over a short slice, in 8 `f32` lanes, returned as `f64`.
-#[inline(always)]
-#[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
-fn lane_sum(block: &[f32], f: impl Fn(f32) -> f32) -> f64 {
-    let mut a = [0.0f32; 8];
-    let mut it = block.chunks_exact(8);
-    for l in &mut it {
-        for j in 0..8 {
-            a[j] += f(l[j]);
-        }
-    }
-    for &v in it.remainder() {
-        a[0] += f(v);
-    }
-    a.iter().map(|&v| v as f64).sum::<f64>()
 }
 
 /// `v` in `[0, 255]` rounded to the nearest integer (ties to even).
@@ -689,6 +721,7 @@ mod tests {
     fn rejects_bad_events_and_votes_polarity() {
         let cam = AnyCamera::from_info(&reference_frame_camera()).unwrap();
         let mut b = EventFrameBuilder::new(cam);
+        b.keep_votes(true);
         let ev = |t, x, y, p| Event {
             t_ns: t,
             x,
@@ -797,6 +830,47 @@ mod tests {
                     info.model
                 );
             }
+        }
+    }
+
+    /// Clearing the votes in the normalisation pass gives the same frames as keeping them
+    /// (and clearing before the next build), also after a rejected build.
+    #[test]
+    fn consumed_and_kept_votes_give_the_same_frames() {
+        let cam = AnyCamera::from_info(&reference_frame_camera()).unwrap();
+        let (mut a, mut b) = (EventFrameBuilder::new(cam), EventFrameBuilder::new(cam));
+        b.keep_votes(true);
+        let mut rng = ftq_core::rng::Rng::new(9);
+        let m = WindowMotion {
+            omega_c: Vector3::new(0.2, -0.1, 20.0),
+            velocity_c: Some(Vector3::new(0.3, 0.0, 0.1)),
+            depth_m: 1.5,
+        };
+        for round in 0..4 {
+            let ev: Vec<Event> = (0..3000)
+                .map(|i| Event {
+                    t_ns: i * 1000,
+                    x: rng.below(376) as u16,
+                    y: rng.below(240) as u16,
+                    polarity: rng.chance(0.5),
+                })
+                .collect();
+            let motion = (round % 2 == 0).then_some(&m);
+            let (fa, fb) = (
+                a.build(&ev, 3_000_000, motion).unwrap(),
+                b.build(&ev, 3_000_000, motion).unwrap(),
+            );
+            assert_eq!(fa.image, fb.image);
+            assert_eq!(fa.variance.to_bits(), fb.variance.to_bits());
+            assert!(a.votes().iter().all(|&v| v == 0.0));
+            assert!(b.votes().iter().any(|&v| v != 0.0));
+            let bad = [Event {
+                t_ns: 0,
+                x: 999,
+                y: 0,
+                polarity: true,
+            }];
+            assert!(a.build(&bad, 0, None).is_err() && b.build(&bad, 0, None).is_err());
         }
     }
 }
