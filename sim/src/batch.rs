@@ -23,6 +23,22 @@ use crate::world::Texture;
 /// Pixels per batch.
 pub const LANES: usize = 8;
 
+/// Whether the AVX2 builds run: the CPU has AVX2 and the environment variable
+/// `FTQ_SIM_SCALAR` is not set (it forces the baseline builds, to check that both agree).
+#[inline]
+pub fn use_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *ON.get_or_init(|| {
+            std::arch::is_x86_feature_detected!("avx2")
+                && std::env::var_os("FTQ_SIM_SCALAR").is_none()
+        })
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
 /// The texture in the form the batched reads use.
 #[derive(Debug, Clone)]
 pub struct TexView<'a> {
@@ -184,7 +200,7 @@ fn blur_generic(tex: &TexView, bt: &Batch, poses: &[RayPose]) -> [f32; LANES] {
 /// `acc += sample` would add them).
 pub fn blur_sum(tex: &TexView, bt: &Batch, poses: &[RayPose]) -> [f32; LANES] {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if use_avx2() {
         // SAFETY: the CPU has AVX2.
         return unsafe { avx2::blur(tex, bt, poses) };
     }
@@ -278,7 +294,7 @@ pub fn log_samples(
     out: &mut [LogSample],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if use_avx2() {
         // SAFETY: the CPU has AVX2.
         return unsafe { avx2::log(tex, bt, pr, steps, out) };
     }
@@ -333,6 +349,20 @@ mod avx2 {
         off: __m256i,
     }
 
+    /// `data[idx]` per lane. Eight scalar loads: on the Zen 1 cores this was tuned on, the
+    /// hardware gather instruction is slower than loads.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn gather(data: &[f32], idx: __m256i) -> __m256 {
+        let mut k = [0i32; LANES];
+        // SAFETY: eight i32.
+        unsafe { _mm256_storeu_si256(k.as_mut_ptr() as *mut __m256i, idx) };
+        // SAFETY: every index is `off + (y & hm) w + (x & wm)`, inside its level (see
+        // `bilinear` above), so inside `data`.
+        let g = |i: usize| unsafe { *data.get_unchecked(k[i] as usize) };
+        _mm256_set_ps(g(7), g(6), g(5), g(4), g(3), g(2), g(1), g(0))
+    }
+
     #[inline]
     #[target_feature(enable = "avx2")]
     fn bilinear(data: &[f32], lv: &Level, x: __m256, y: __m256) -> __m256 {
@@ -353,17 +383,12 @@ mod avx2 {
             _mm256_mullo_epi32(_mm256_and_si256(_mm256_add_epi32(yi, one), lv.hm), lv.w),
             lv.off,
         );
-        let p = data.as_ptr();
-        // SAFETY: every index is `off + (y & hm) w + (x & wm)`, inside its level (see
-        // `bilinear` above), so inside `data`.
-        let (a, b, c, e) = unsafe {
-            (
-                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(ya, xa)),
-                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(ya, xb)),
-                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(yb, xa)),
-                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(yb, xb)),
-            )
-        };
+        let (a, b, c, e) = (
+            gather(data, _mm256_add_epi32(ya, xa)),
+            gather(data, _mm256_add_epi32(ya, xb)),
+            gather(data, _mm256_add_epi32(yb, xa)),
+            gather(data, _mm256_add_epi32(yb, xb)),
+        );
         let top = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), fx));
         let bot = _mm256_add_ps(c, _mm256_mul_ps(_mm256_sub_ps(e, c), fx));
         _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), fy))

@@ -78,6 +78,7 @@ use crate::batch::{
     Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, log_samples, lowpass_factors,
 };
 use crate::error::{SimError, invalid, non_negative, positive};
+use crate::event_pixel::{Interval, Pixel, PixelConsts, TileOut, run_lanes};
 use crate::fastmath;
 use crate::render::{BodyPose, CameraGeometry, PoseHistory, RayPose, TileGrid, ground_hit};
 use crate::world::World;
@@ -203,23 +204,6 @@ impl EventCameraParams {
     }
 }
 
-/// State of one pixel.
-#[derive(Debug, Clone, Copy, Default)]
-struct Pixel {
-    /// Log-intensity input at the last sample.
-    x: f32,
-    /// Low-passed log intensity at the last sample.
-    y: f32,
-    /// Memorized level of the last event.
-    y_ref: f32,
-    c_on: f32,
-    c_off: f32,
-    /// Time (s since the camera's origin) until which the pixel is in reset.
-    refractory_until: f64,
-    /// Next candidate shot-noise time (s since origin).
-    next_noise: f64,
-}
-
 /// Statistics of one packet.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PacketStats {
@@ -251,24 +235,6 @@ struct Tile {
     /// Stride on the packet's global sample grid and largest corner motion (px), per packet.
     stride: usize,
     motion: f64,
-}
-
-/// One sample interval of a tile: its end's pose index, times and the low-pass constants of a
-/// pixel at the largest cut-off.
-#[derive(Debug, Clone, Copy)]
-struct Interval {
-    pose: usize,
-    ta: f64,
-    tb: f64,
-    dt: f32,
-    e_max: f32,
-    g_max: f32,
-}
-
-/// Per-tile output of one packet.
-struct TileOut {
-    events: Vec<Event>,
-    noise: usize,
 }
 
 /// The event camera.
@@ -510,6 +476,14 @@ impl EventCamera {
         let (fac, half) = (params.shot_noise_bright_factor, params.shot_noise_half_lux);
         let view = TexView::new(tex);
         let sky = view.sky;
+        let consts = PixelConsts {
+            origin,
+            refr,
+            leak,
+            r_dark,
+            fac,
+            half,
+        };
         let photo = Photoreceptor {
             env,
             dark,
@@ -521,10 +495,7 @@ impl EventCamera {
             .tiles
             .par_iter_mut()
             .map(|tile| {
-                let mut out = TileOut {
-                    events: Vec::new(),
-                    noise: 0,
-                };
+                let mut out = TileOut::default();
                 // The tile's sample schedule.
                 let mut ivs = Vec::with_capacity(n.div_ceil(tile.stride));
                 let mut ka = 0;
@@ -552,12 +523,11 @@ impl EventCamera {
                     })
                     .collect();
                 let mut input = vec![LogSample::default(); steps.len()];
-                let rng = &mut tile.rng;
                 let tw = tile.w;
                 let rows = tile.pixels.len() / tw;
                 // Runs of up to eight pixels of a tile row: their inputs over the packet in one
-                // batch, then each pixel's crossings in pixel order (the order of the tile's
-                // random stream).
+                // batch, then their crossings (pixel `k` of the tile draws its noise from
+                // stream `k` of the tile's random state at the packet start).
                 for (r, x0) in (0..rows).flat_map(|r| (0..tw).step_by(LANES).map(move |x| (r, x))) {
                     let nl = (tw - x0).min(LANES);
                     let k0 = r * tw + x0;
@@ -572,82 +542,19 @@ impl EventCamera {
                         bt.set(&view, l, b, lod);
                     }
                     log_samples(&view, &bt, &photo, &steps, &mut input);
-                    for l in 0..nl {
-                        let k = k0 + l;
-                        let px = &mut tile.pixels[k];
-                        let (xi, yi) = ((tile.x0 + x0 + l) as u16, (tile.y0 + r) as u16);
-                        let mut st = *px;
-                        for (iv, inp) in ivs.iter().zip(&input) {
-                            let (ta, tb, dt) = (iv.ta, iv.tb, iv.dt);
-                            let (inten, x1, e, g) = (inp.inten[l], inp.x[l], inp.e[l], inp.g[l]);
-                            let (x0, y0) = (st.x, st.y);
-                            let y1 = x1 + (y0 - x0) * e - (x1 - x0) * g;
-                            st.x = x1;
-                            st.y = y1;
-                            st.y_ref -= leak * st.c_on * dt;
-                            if tb <= st.refractory_until {
-                                // In reset for the whole interval: the reference follows the input.
-                                st.y_ref = y1;
-                            } else {
-                                let dy = y1 - y0;
-                                let lerp = |t: f64| y0 + dy * ((t - ta) / (tb - ta)) as f32;
-                                if st.refractory_until > ta {
-                                    // Released inside the interval, at the level of that instant.
-                                    st.y_ref = lerp(st.refractory_until);
-                                }
-                                loop {
-                                    let d = y1 - st.y_ref;
-                                    let (target, pol) = if d >= st.c_on {
-                                        (st.y_ref + st.c_on, true)
-                                    } else if -d >= st.c_off {
-                                        (st.y_ref - st.c_off, false)
-                                    } else {
-                                        break;
-                                    };
-                                    let frac = if dy.abs() > 1e-12 {
-                                        ((target - y0) / dy).clamp(0.0, 1.0)
-                                    } else {
-                                        1.0
-                                    };
-                                    let te =
-                                        (ta + (tb - ta) * frac as f64).max(st.refractory_until);
-                                    out.events.push(Event {
-                                        t_ns: origin + (te * 1e9).round() as Nanos,
-                                        x: xi,
-                                        y: yi,
-                                        polarity: pol,
-                                    });
-                                    st.refractory_until = te + refr;
-                                    if st.refractory_until >= tb {
-                                        st.y_ref = y1;
-                                        break;
-                                    }
-                                    st.y_ref = lerp(st.refractory_until);
-                                }
-                            }
-                            // Shot noise: thinning of a rate-R_dark Poisson process.
-                            while st.next_noise <= tb {
-                                let te = st.next_noise.max(ta);
-                                let i_lux = inten as f64;
-                                let keep = 1.0 + (fac - 1.0) * i_lux / (i_lux + half);
-                                if rng.uniform() < keep && te >= st.refractory_until {
-                                    let pol = rng.uniform() < 0.5;
-                                    st.y_ref += if pol { st.c_on } else { -st.c_off };
-                                    st.refractory_until = te + refr;
-                                    out.noise += 1;
-                                    out.events.push(Event {
-                                        t_ns: origin + (te * 1e9).round() as Nanos,
-                                        x: xi,
-                                        y: yi,
-                                        polarity: pol,
-                                    });
-                                }
-                                st.next_noise += -rng.uniform().max(1e-300).ln() / r_dark;
-                            }
-                        }
-                        *px = st;
-                    }
+                    run_lanes(
+                        &mut tile.pixels[k0..k0 + nl],
+                        &ivs,
+                        &input,
+                        &consts,
+                        &tile.rng,
+                        k0 as u64,
+                        &mut out,
+                        (tile.x0 + x0) as u16,
+                        (tile.y0 + r) as u16,
+                    );
                 }
+                tile.rng.next_u64();
                 out
             })
             .collect();

@@ -12,7 +12,8 @@
 //! - [`batch`]: the cameras' pixel loops eight pixels at a time (AVX2 when available, identical
 //!   results either way);
 //! - [`frame_camera`]: exposure, gain, auto-exposure, motion blur, shot / read noise, 8 bits;
-//! - [`event_camera`]: ESIM threshold crossings on a v2e photoreceptor with noise;
+//! - [`event_camera`]: ESIM threshold crossings on a v2e photoreceptor with noise (the
+//!   pixel update in `event_pixel`, eight pixels at a time);
 //! - [`scenario`]: the TOML scenario; [`simulator`]: everything advanced by the closed loop;
 //! - [`fidelity`]: the checks behind `ftq sim-check` (blur, sampling convergence, lux sweep,
 //!   spin after failure);
@@ -43,6 +44,7 @@ pub mod batch;
 pub mod dynamics;
 pub mod error;
 pub mod event_camera;
+mod event_pixel;
 pub mod fastmath;
 pub mod fidelity;
 pub mod frame_camera;

@@ -1,0 +1,425 @@
+//! The event pixel's update over one sample interval (the model of [`crate::event_camera`]):
+//! exact low-pass step, leak, refractory period, threshold crossings with interpolated times and
+//! shot-noise events, for one pixel ([`Pixel::step`]) and for a run of up to eight pixels over a
+//! whole packet ([`run_lanes`]).
+//!
+//! Most intervals of most pixels only move the low-pass output and the leaky reference: no
+//! crossing, no reset, no noise event. [`run_lanes`] does that common case for eight pixels at
+//! once (AVX2 when available) and hands every interval where anything else may happen (a
+//! crossing of either threshold, a reset still running at the interval's start, a noise
+//! candidate before its end) to [`Pixel::step`], from the state the one-pixel code would have
+//! there. The common case is the same f32 arithmetic as [`Pixel::step`], so both paths give
+//! identical pixels and events. Each pixel draws its noise from its own random stream for the
+//! packet (forked from the tile's on first use), so the result does not depend on the order in
+//! which pixels run.
+
+use crate::batch::{LANES, LogSample};
+use ftq_core::msg::Event;
+use ftq_core::rng::Rng;
+use ftq_core::time::Nanos;
+
+/// State of one pixel.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Pixel {
+    /// Log-intensity input at the last sample.
+    pub x: f32,
+    /// Low-passed log intensity at the last sample.
+    pub y: f32,
+    /// Memorized level of the last event.
+    pub y_ref: f32,
+    pub c_on: f32,
+    pub c_off: f32,
+    /// Time (s since the camera's origin) until which the pixel is in reset.
+    pub refractory_until: f64,
+    /// Next candidate shot-noise time (s since origin).
+    pub next_noise: f64,
+}
+
+/// One sample interval of a tile: its end's pose index, times and the low-pass constants of a
+/// pixel at the largest cut-off.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Interval {
+    pub pose: usize,
+    pub ta: f64,
+    pub tb: f64,
+    pub dt: f32,
+    pub e_max: f32,
+    pub g_max: f32,
+}
+
+/// Constants of the pixel update.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PixelConsts {
+    /// Camera clock origin (ns).
+    pub origin: Nanos,
+    /// Refractory period (s).
+    pub refr: f64,
+    /// Leak rate (Hz).
+    pub leak: f32,
+    /// Shot noise: dark rate (Hz), bright factor, half-way photocurrent (lux).
+    pub r_dark: f64,
+    pub fac: f64,
+    pub half: f64,
+}
+
+/// Events of a tile's packet.
+#[derive(Debug, Default)]
+pub(crate) struct TileOut {
+    pub events: Vec<Event>,
+    pub noise: usize,
+}
+
+/// A pixel's random stream of the packet, forked from the tile's on first use.
+pub(crate) struct LazyRng<'a> {
+    base: &'a Rng,
+    stream: u64,
+    rng: Option<Rng>,
+}
+
+impl<'a> LazyRng<'a> {
+    pub fn new(base: &'a Rng, stream: u64) -> Self {
+        LazyRng {
+            base,
+            stream,
+            rng: None,
+        }
+    }
+
+    #[inline]
+    fn get(&mut self) -> &mut Rng {
+        let (base, stream) = (self.base, self.stream);
+        self.rng.get_or_insert_with(|| base.fork(stream))
+    }
+}
+
+impl Pixel {
+    /// Advance over interval `iv` with input `(I, ln I)` at its end and low-pass factors
+    /// `(E, G)`; events go to `out` at pixel `(xi, yi)`.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &mut self,
+        iv: &Interval,
+        (inten, x1, e, g): (f32, f32, f32, f32),
+        c: &PixelConsts,
+        rng: &mut LazyRng,
+        out: &mut TileOut,
+        xi: u16,
+        yi: u16,
+    ) {
+        let st = self;
+        let (ta, tb, dt) = (iv.ta, iv.tb, iv.dt);
+        let (x0, y0) = (st.x, st.y);
+        let y1 = x1 + (y0 - x0) * e - (x1 - x0) * g;
+        st.x = x1;
+        st.y = y1;
+        st.y_ref -= c.leak * st.c_on * dt;
+        if tb <= st.refractory_until {
+            // In reset for the whole interval: the reference follows the input.
+            st.y_ref = y1;
+        } else {
+            let dy = y1 - y0;
+            let lerp = |t: f64| y0 + dy * ((t - ta) / (tb - ta)) as f32;
+            if st.refractory_until > ta {
+                // Released inside the interval, at the level of that instant.
+                st.y_ref = lerp(st.refractory_until);
+            }
+            loop {
+                let d = y1 - st.y_ref;
+                let (target, pol) = if d >= st.c_on {
+                    (st.y_ref + st.c_on, true)
+                } else if -d >= st.c_off {
+                    (st.y_ref - st.c_off, false)
+                } else {
+                    break;
+                };
+                let frac = if dy.abs() > 1e-12 {
+                    ((target - y0) / dy).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                let te = (ta + (tb - ta) * frac as f64).max(st.refractory_until);
+                out.events.push(Event {
+                    t_ns: c.origin + (te * 1e9).round() as Nanos,
+                    x: xi,
+                    y: yi,
+                    polarity: pol,
+                });
+                st.refractory_until = te + c.refr;
+                if st.refractory_until >= tb {
+                    st.y_ref = y1;
+                    break;
+                }
+                st.y_ref = lerp(st.refractory_until);
+            }
+        }
+        // Shot noise: thinning of a rate-R_dark Poisson process.
+        while st.next_noise <= tb {
+            let rng = rng.get();
+            let te = st.next_noise.max(ta);
+            let i_lux = inten as f64;
+            let keep = 1.0 + (c.fac - 1.0) * i_lux / (i_lux + c.half);
+            if rng.uniform() < keep && te >= st.refractory_until {
+                let pol = rng.uniform() < 0.5;
+                st.y_ref += if pol { st.c_on } else { -st.c_off };
+                st.refractory_until = te + c.refr;
+                out.noise += 1;
+                out.events.push(Event {
+                    t_ns: c.origin + (te * 1e9).round() as Nanos,
+                    x: xi,
+                    y: yi,
+                    polarity: pol,
+                });
+            }
+            st.next_noise += -rng.uniform().max(1e-300).ln() / c.r_dark;
+        }
+    }
+}
+
+/// Run `px` (at most eight pixels of one image row, the first at `(xi, yi)`) over the packet's
+/// intervals with their inputs (`input[k]` lane `l` for pixel `l` at interval `k`). Pixel `l`
+/// draws from `base.fork(stream0 + l)`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run_lanes(
+    px: &mut [Pixel],
+    ivs: &[Interval],
+    input: &[LogSample],
+    c: &PixelConsts,
+    base: &Rng,
+    stream0: u64,
+    out: &mut TileOut,
+    xi: u16,
+    yi: u16,
+) {
+    assert!(px.len() <= LANES && input.len() >= ivs.len());
+    #[cfg(target_arch = "x86_64")]
+    if crate::batch::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        unsafe { avx2::run(px, ivs, input, c, base, stream0, out, xi, yi) };
+        return;
+    }
+    for (l, p) in px.iter_mut().enumerate() {
+        let mut rng = LazyRng::new(base, stream0 + l as u64);
+        for (iv, inp) in ivs.iter().zip(input) {
+            let v = (inp.inten[l], inp.x[l], inp.e[l], inp.g[l]);
+            p.step(iv, v, c, &mut rng, out, xi + l as u16, yi);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn ld(a: &[f32; LANES]) -> __m256 {
+        // SAFETY: eight f32.
+        unsafe { _mm256_loadu_ps(a.as_ptr()) }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn st(a: &mut [f32; LANES], v: __m256) {
+        // SAFETY: eight f32.
+        unsafe { _mm256_storeu_ps(a.as_mut_ptr(), v) }
+    }
+
+    /// Bit `l` set where lane `l` of the f64 lanes `v[0..8]` is `> t` (`gt`) or `<= t`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn mask_pd(v: &[f64; LANES], t: f64, gt: bool) -> i32 {
+        let t = _mm256_set1_pd(t);
+        // SAFETY: eight f64.
+        let (lo, hi) = unsafe {
+            (
+                _mm256_loadu_pd(v.as_ptr()),
+                _mm256_loadu_pd(v.as_ptr().add(4)),
+            )
+        };
+        let (a, b) = if gt {
+            (
+                _mm256_cmp_pd::<_CMP_GT_OQ>(lo, t),
+                _mm256_cmp_pd::<_CMP_GT_OQ>(hi, t),
+            )
+        } else {
+            (
+                _mm256_cmp_pd::<_CMP_LE_OQ>(lo, t),
+                _mm256_cmp_pd::<_CMP_LE_OQ>(hi, t),
+            )
+        };
+        _mm256_movemask_pd(a) | (_mm256_movemask_pd(b) << 4)
+    }
+
+    /// AVX2 build of the lane loop of [`super::run_lanes`].
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn run(
+        px: &mut [Pixel],
+        ivs: &[Interval],
+        input: &[LogSample],
+        c: &PixelConsts,
+        base: &Rng,
+        stream0: u64,
+        out: &mut TileOut,
+        xi: u16,
+        yi: u16,
+    ) {
+        let nl = px.len();
+        let live = (1i32 << nl) - 1;
+        // Structure-of-arrays state; unused lanes are never handed to the one-pixel step.
+        let (mut x, mut y, mut yr) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+        let (mut con, mut coff) = ([0f32; LANES], [0f32; LANES]);
+        let (mut refr, mut noise) = ([f64::MIN; LANES], [f64::INFINITY; LANES]);
+        for (l, p) in px.iter().enumerate() {
+            (x[l], y[l], yr[l], con[l], coff[l]) = (p.x, p.y, p.y_ref, p.c_on, p.c_off);
+            (refr[l], noise[l]) = (p.refractory_until, p.next_noise);
+        }
+        let mut rngs: [LazyRng; LANES] =
+            std::array::from_fn(|l| LazyRng::new(base, stream0 + l as u64));
+        let (vcon, vcoff) = (ld(&con), ld(&coff));
+        let leak_con = _mm256_mul_ps(_mm256_set1_ps(c.leak), vcon);
+        let sign = _mm256_set1_ps(-0.0);
+        for (iv, inp) in ivs.iter().zip(input) {
+            let (x0, y0, r0) = (ld(&x), ld(&y), ld(&yr));
+            let x1 = ld(&inp.x);
+            // y1 = x1 + (y0 - x0) E - (x1 - x0) G, and the leak, as in `Pixel::step`.
+            let y1 = _mm256_sub_ps(
+                _mm256_add_ps(x1, _mm256_mul_ps(_mm256_sub_ps(y0, x0), ld(&inp.e))),
+                _mm256_mul_ps(_mm256_sub_ps(x1, x0), ld(&inp.g)),
+            );
+            let r1 = _mm256_sub_ps(r0, _mm256_mul_ps(leak_con, _mm256_set1_ps(iv.dt)));
+            let d = _mm256_sub_ps(y1, r1);
+            let cross = _mm256_or_ps(
+                _mm256_cmp_ps::<_CMP_GE_OQ>(d, vcon),
+                _mm256_cmp_ps::<_CMP_GE_OQ>(_mm256_xor_ps(d, sign), vcoff),
+            );
+            let special = (_mm256_movemask_ps(cross)
+                | mask_pd(&refr, iv.ta, true)
+                | mask_pd(&noise, iv.tb, false))
+                & live;
+            if special == 0 {
+                st(&mut x, x1);
+                st(&mut y, y1);
+                st(&mut yr, r1);
+                continue;
+            }
+            let (mut ox, mut oy, mut or) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+            st(&mut ox, x0);
+            st(&mut oy, y0);
+            st(&mut or, r0);
+            st(&mut x, x1);
+            st(&mut y, y1);
+            st(&mut yr, r1);
+            let mut m = special;
+            while m != 0 {
+                let l = m.trailing_zeros() as usize;
+                m &= m - 1;
+                let mut p = Pixel {
+                    x: ox[l],
+                    y: oy[l],
+                    y_ref: or[l],
+                    c_on: con[l],
+                    c_off: coff[l],
+                    refractory_until: refr[l],
+                    next_noise: noise[l],
+                };
+                let v = (inp.inten[l], inp.x[l], inp.e[l], inp.g[l]);
+                p.step(iv, v, c, &mut rngs[l], out, xi + l as u16, yi);
+                (x[l], y[l], yr[l]) = (p.x, p.y, p.y_ref);
+                (refr[l], noise[l]) = (p.refractory_until, p.next_noise);
+            }
+        }
+        for (l, p) in px.iter_mut().enumerate() {
+            (p.x, p.y, p.y_ref) = (x[l], y[l], yr[l]);
+            (p.refractory_until, p.next_noise) = (refr[l], noise[l]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lane loop and the one-pixel loop agree on random inputs with frequent crossings,
+    /// resets and noise.
+    #[test]
+    fn lanes_match_the_one_pixel_loop() {
+        let mut r = Rng::new(4);
+        let c = PixelConsts {
+            origin: 1000,
+            refr: 3e-4,
+            leak: 0.5,
+            r_dark: 3000.0,
+            fac: 0.25,
+            half: 10.0,
+        };
+        let mut ivs = Vec::new();
+        let mut input = Vec::new();
+        let mut t = 0.0;
+        for _ in 0..300 {
+            let dt = 1e-5 + 2e-4 * r.uniform();
+            ivs.push(Interval {
+                pose: 0,
+                ta: t,
+                tb: t + dt,
+                dt: dt as f32,
+                e_max: 0.8,
+                g_max: 0.9,
+            });
+            t += dt;
+            let mut s = LogSample::default();
+            for l in 0..LANES {
+                s.inten[l] = (1.0 + 50.0 * r.uniform()) as f32;
+                s.x[l] = s.inten[l].ln();
+                s.e[l] = r.uniform() as f32;
+                s.g[l] = r.uniform() as f32;
+            }
+            input.push(s);
+        }
+        let base = Rng::new(11);
+        for nl in [8, 5] {
+            let init: Vec<Pixel> = (0..nl)
+                .map(|l| Pixel {
+                    x: 1.0,
+                    y: 1.0,
+                    y_ref: 1.0,
+                    c_on: 0.15 + 0.01 * l as f32,
+                    c_off: 0.2,
+                    refractory_until: if l == 2 { 1e-4 } else { f64::MIN },
+                    next_noise: 1e-3 * l as f64,
+                })
+                .collect();
+            let (mut a, mut oa) = (init.clone(), TileOut::default());
+            run_lanes(&mut a, &ivs, &input, &c, &base, 7, &mut oa, 3, 4);
+            let (mut b, mut ob) = (init.clone(), TileOut::default());
+            for (l, p) in b.iter_mut().enumerate() {
+                let mut rng = LazyRng::new(&base, 7 + l as u64);
+                for (iv, inp) in ivs.iter().zip(&input) {
+                    let v = (inp.inten[l], inp.x[l], inp.e[l], inp.g[l]);
+                    p.step(iv, v, &c, &mut rng, &mut ob, 3 + l as u16, 4);
+                }
+            }
+            let key = |e: &Event| (e.t_ns, e.x, e.polarity);
+            oa.events.sort_by_key(key);
+            ob.events.sort_by_key(key);
+            assert!(
+                ob.events.len() > 300 && ob.noise > 20,
+                "{} events, {} noise",
+                ob.events.len(),
+                ob.noise
+            );
+            assert_eq!(oa.events, ob.events);
+            assert_eq!(oa.noise, ob.noise);
+            for (p, q) in a.iter().zip(&b) {
+                assert_eq!(
+                    (p.x.to_bits(), p.y.to_bits(), p.y_ref.to_bits()),
+                    (q.x.to_bits(), q.y.to_bits(), q.y_ref.to_bits())
+                );
+                assert_eq!(p.refractory_until.to_bits(), q.refractory_until.to_bits());
+                assert_eq!(p.next_noise.to_bits(), q.next_noise.to_bits());
+            }
+        }
+    }
+}
