@@ -1,8 +1,11 @@
 //! Write simulated spinning-hover logs (MCAP) for `ftq replay` / `ftq calibrate-dba`:
 //!
 //! ```text
-//! cargo run --release -p ftq-estimator --example spin_logs -- OUT_DIR [SECONDS] [frames|events|both] [LUX]
+//! cargo run --release -p ftq-estimator --example spin_logs -- OUT_DIR [SECONDS] [frames|events|both] [LUX] [SEED]
 //! ```
+//!
+//! The seed (default 1, the logs of the README) drives the wobble, the sensor noise and the
+//! ground texture; logs of another seed are named `..._seedN.mcap`.
 //!
 //! The flight is the test fixture of `tests/common` (relaxed-hover kinematics after a rotor
 //! failure, > 20 rad/s, exact eq. 15 IMU through ftq-sim's IMU model, ftq-sim's range sensor,
@@ -18,6 +21,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let secs: f64 = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(30.0);
     let which = args.get(3).map(String::as_str).unwrap_or("both");
     let lux: f64 = args.get(4).map(|s| s.parse()).transpose()?.unwrap_or(500.0);
+    let seed: u64 = args.get(5).map(|s| s.parse()).transpose()?.unwrap_or(1);
     std::fs::create_dir_all(&out)?;
     for (name, frames, events) in [("frames", true, false), ("events", false, true)] {
         if which != "both" && which != name {
@@ -29,10 +33,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             frames,
             events,
             lux,
+            seed,
             ..FlightSpec::default()
         };
         let s = spinning_flight(&spec);
-        let path = out.join(format!("spin_{name}_{lux:.0}lux_{secs:.0}s.mcap"));
+        let suffix = if seed == 1 {
+            String::new()
+        } else {
+            format!("_seed{seed}")
+        };
+        let path = out.join(format!("spin_{name}_{lux:.0}lux_{secs:.0}s{suffix}.mcap"));
         ftq_data::write_streams(&path, &s, Default::default())?;
         println!(
             "{}: {} imu, {} range, {} images, {} event packets ({} events), {:.1} s",

@@ -165,18 +165,19 @@ impl Default for VioConfig {
 }
 
 /// The smoother settings of the estimator: ftq-factors' defaults (the paper's window of 10
-/// keyframes, dogleg with the Schur complement, range weight 10) except for what it costs per
-/// frame, measured on the 30 s spinning-hover replays (estimator README, "Smoother cost"):
-/// - `solver.max_iterations = 1`: one dogleg step per frame. The window is warm-started from
-///   the previous solve and the IMU prediction, so every state gets a step at each of the
-///   ~13 frames it spends in the window; the 2nd and 3rd steps changed the ATE by < 1 %;
-/// - `window.recent_frames = 1`: one non-keyframe besides the keyframes (the newest frame);
-/// - `range_factor.max_landmarks_per_frame = 10`: a frame's one range reading enters as 10
-///   range-height residuals instead of one per observed landmark (~75): the same height
-///   constraint, counted fewer times.
+/// keyframes, dogleg with the Schur complement, range weight 10) except for what they cost per
+/// frame, chosen on the 30 s spinning-hover replays (estimator README, "Smoother cost"):
+/// - `solver.max_iterations = 2` (ftq-factors: 3): the window is warm-started from the previous
+///   solve and the IMU prediction and every state is refined at each of the ~11 frames it
+///   spends in the window, so the third step did not lower the ATE (one step did on the frame
+///   logs, but not on the event log);
+/// - `window.recent_frames = 1` (3): one non-keyframe besides the keyframes (the newest frame);
+/// - `range_factor.max_landmarks_per_frame = 10` (all, ~75): a frame's one range reading enters
+///   as 10 range-height residuals instead of one per observed landmark: the same height
+///   constraint, counted fewer times (lower ATE on both frame logs).
 pub fn default_smoother_config() -> ftq_factors::smoother::SmootherConfig {
     let mut c = ftq_factors::smoother::SmootherConfig::default();
-    c.solver.max_iterations = 1;
+    c.solver.max_iterations = 2;
     c.window.recent_frames = 1;
     c.range_factor.max_landmarks_per_frame = 10;
     c
