@@ -281,24 +281,57 @@ pub fn reprojection_residual(
     R_WB: &Matrix3<f64>,
     ext: &Extrinsic,
 ) -> Option<(Vector2<f64>, Matrix2x4<f64>)> {
-    let r_wc = R_WB * ext.R_BC;
-    let c = p + R_WB * ext.p_CinB;
-    let l = r_wc.transpose() * (o.p_l - c);
-    if l.z < 1e-3 || o.bearing.z < 1e-6 {
-        return None;
+    PoseFrame::new(p, R_WB, ext).residual(o)
+}
+
+/// The per-pose part of [`reprojection_residual`], computed once per Gauss-Newton iteration:
+/// `R_WC^T` and the camera centre `c`.
+struct PoseFrame {
+    p: Vector3<f64>,
+    r_cw: Matrix3<f64>,
+    c: Vector3<f64>,
+}
+
+impl PoseFrame {
+    #[allow(non_snake_case)]
+    fn new(p: &Vector3<f64>, R_WB: &Matrix3<f64>, ext: &Extrinsic) -> Self {
+        PoseFrame {
+            p: *p,
+            r_cw: (R_WB * ext.R_BC).transpose(),
+            c: p + R_WB * ext.p_CinB,
+        }
     }
-    let r = Vector2::new(
-        l.x / l.z - o.bearing.x / o.bearing.z,
-        l.y / l.z - o.bearing.y / o.bearing.z,
-    );
-    let iz = 1.0 / l.z;
-    let proj = nalgebra::Matrix2x3::new(iz, 0.0, -l.x * iz * iz, 0.0, iz, -l.y * iz * iz);
-    let dl_dp = -r_wc.transpose();
-    let dl_dpsi = r_wc.transpose() * (-Vector3::z().cross(&(o.p_l - p)));
-    let mut j = Matrix2x4::zeros();
-    j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(proj * dl_dp));
-    j.fixed_view_mut::<2, 1>(0, 3).copy_from(&(proj * dl_dpsi));
-    Some((r, j))
+
+    /// The residual without its Jacobian (`None` behind the camera).
+    fn error(&self, o: &PoseObs) -> Option<Vector2<f64>> {
+        let l = self.r_cw * (o.p_l - self.c);
+        if l.z < 1e-3 || o.bearing.z < 1e-6 {
+            return None;
+        }
+        Some(Vector2::new(
+            l.x / l.z - o.bearing.x / o.bearing.z,
+            l.y / l.z - o.bearing.y / o.bearing.z,
+        ))
+    }
+
+    fn residual(&self, o: &PoseObs) -> Option<(Vector2<f64>, Matrix2x4<f64>)> {
+        let l = self.r_cw * (o.p_l - self.c);
+        if l.z < 1e-3 || o.bearing.z < 1e-6 {
+            return None;
+        }
+        let r = Vector2::new(
+            l.x / l.z - o.bearing.x / o.bearing.z,
+            l.y / l.z - o.bearing.y / o.bearing.z,
+        );
+        let iz = 1.0 / l.z;
+        let proj = nalgebra::Matrix2x3::new(iz, 0.0, -l.x * iz * iz, 0.0, iz, -l.y * iz * iz);
+        let dl_dp = -self.r_cw;
+        let dl_dpsi = self.r_cw * (-Vector3::z().cross(&(o.p_l - self.p)));
+        let mut j = Matrix2x4::zeros();
+        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(proj * dl_dp));
+        j.fixed_view_mut::<2, 1>(0, 3).copy_from(&(proj * dl_dpsi));
+        Some((r, j))
+    }
 }
 
 /// Result of [`ground_pose_gn`].
@@ -331,8 +364,9 @@ pub fn ground_pose_gn(
     for _ in 0..iterations {
         let mut h = Matrix4::<f64>::zeros();
         let mut g = Vector4::<f64>::zeros();
+        let frame = PoseFrame::new(&p, &r_wb, ext);
         for o in obs {
-            let Some((r, j)) = reprojection_residual(o, &p, &r_wb, ext) else {
+            let Some((r, j)) = frame.residual(o) else {
                 continue;
             };
             let n = r.norm();
@@ -359,9 +393,10 @@ pub fn ground_pose_gn(
             break;
         }
     }
+    let frame = PoseFrame::new(&p, &r_wb, ext);
     let errors = obs
         .iter()
-        .map(|o| reprojection_residual(o, &p, &r_wb, ext).map_or(f64::INFINITY, |(r, _)| r.norm()))
+        .map(|o| frame.error(o).map_or(f64::INFINITY, |r| r.norm()))
         .collect();
     PoseSolution {
         p,
