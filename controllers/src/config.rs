@@ -112,6 +112,12 @@ impl ControllerConfig {
                 )));
             }
         }
+        if !(c.thrust_tilt_floor.is_finite() && (0.0..=1.0).contains(&c.thrust_tilt_floor)) {
+            return Err(bad(format!(
+                "common.thrust_tilt_floor must be in [0, 1], got {}",
+                c.thrust_tilt_floor
+            )));
+        }
         if let crate::allocation::AllocationMethod::Qp(w) = c.allocation {
             for (n, v) in [
                 ("thrust", w.thrust),

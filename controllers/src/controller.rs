@@ -51,6 +51,9 @@ pub struct Diagnostics {
     pub n_fix_B: Vector3<f64>,
     /// Desired `[T, tau_x, tau_y, tau_z]` (tau_z = 0 after a failure).
     pub wrench: [f64; 4],
+    /// The position integral's contribution `ki int (p_ref - p) dt` to `a_des` (world, m/s^2);
+    /// zero in nominal mode.
+    pub position_integral: Vector3<f64>,
     /// The allocation hit a bound.
     pub saturated: bool,
     /// The QP failed and the clipped exact allocation was used.

@@ -7,7 +7,20 @@
 //! component `horizontal` away from the failed rotor), linearly over `ramp_s` (0 = a step).
 //!
 //! The position integral is frozen until the schedule is complete (`hold_vertical_s + ramp_s`
-//! after the failure), so the spin-up transient does not wind it up.
+//! after the failure), so the spin-up transient does not wind it up; after that its horizontal
+//! input is clipped ([`crate::position`]), so the rest of the excursion does not either.
+//!
+//! Thrust (eq. 9): `T = m |a_des - g| / max(h_3, thrust_tilt_floor n_fix,z)`. The paper's
+//! `1 / h_3` makes the thrust component along `n_des` equal `m |a_des - g|` whatever the tilt
+//! error, which is right near the relaxed hover (`h_3 ~ n_fix,z`). But the spin-up after a
+//! failure in hover tumbles the vehicle (it cannot control the axis along the failed rotor's arm
+//! until it spins): `h_3` falls to ~0.45 within 0.4 s, `1 / h_3` doubles the thrust, and the
+//! component perpendicular to `n_des`, `m |a - g| tan(tilt error)`, reaches ~17 m/s^2 of
+//! horizontal acceleration, which is what throws the vehicle 1.6 m sideways (the position loop
+//! may only command 3 m/s^2 back). Bounding the compensation at `1 / (0.85 n_fix,z)` (a tilt
+//! error of ~33 deg) trades that lateral push for a brief loss of vertical force, which the fast
+//! vertical loop (kp 10) recovers in a few centimetres, while every horizontal metre costs
+//! seconds under the paper's kp 1. Near the relaxed hover the thrust is eq. (9) unchanged.
 //!
 //! Safety: every input is checked; on a non-finite estimate or reference, time going backwards,
 //! or a failure inside (law, allocation, non-finite result) the controller returns the last
@@ -104,6 +117,10 @@ pub struct CommonConfig {
     pub detection: Option<DetectionConfig>,
     /// Sigmoid shaping of setpoint steps; `None` (default) = the reference is used as given.
     pub setpoint_filter: Option<SetpointFilter>,
+    /// Floor on `h_3` in the thrust of eq. (9), relative to `n_fix,z`: `T = m |a_des - g| /
+    /// max(h_3, thrust_tilt_floor n_fix,z)` (see the module docs). 0 = the paper's `1 / h_3`
+    /// (with the 0.3 floor of [`collective_thrust`]). Default 0.85.
+    pub thrust_tilt_floor: f64,
     /// Longest control step integrated (s); longer gaps are clamped. Default 0.05.
     pub max_dt_s: f64,
 }
@@ -118,6 +135,7 @@ impl Default for CommonConfig {
             allocation: AllocationMethod::default(),
             detection: None,
             setpoint_filter: None,
+            thrust_tilt_floor: 0.85,
             max_dt_s: 0.05,
         }
     }
@@ -299,9 +317,11 @@ impl<L: ReducedAttitudeLaw> FaultTolerant<L> {
                 Ok((alloc.thrust, diag))
             }
             Some((failed, t_f)) => {
-                let a_des = self
-                    .position
-                    .update(&est.p_BinW, &est.v_BinW, reference, dt);
+                let pa = &self.cfg.primary_axis;
+                let settled = t - t_f >= pa.hold_vertical_s + pa.ramp_s;
+                let a_des =
+                    self.position
+                        .update_with(&est.p_BinW, &est.v_BinW, reference, dt, settled);
                 let n_des = thrust_direction(&a_des);
                 let (h, h_dot) = reduced_attitude(&est.q_WB, &n_des, &est.omega_B);
                 let n_fix = self
@@ -319,10 +339,13 @@ impl<L: ReducedAttitudeLaw> FaultTolerant<L> {
                     dt,
                 };
                 let tau = self.law.torque(&input).map_err(ControlError::Law)?;
-                let thrust = collective_thrust(self.model.vehicle.mass, &a_des, h.z);
+                // Eq. (9) with the tilt compensation bounded (module docs).
+                let h3 = h.z.max(self.cfg.thrust_tilt_floor * n_fix.z);
+                let thrust = collective_thrust(self.model.vehicle.mass, &a_des, h3);
                 let w = Vector3::new(thrust, tau.x, tau.y);
                 let alloc = self.allocator.reduced(failed, &w)?;
                 diag.a_des = a_des;
+                diag.position_integral = self.position.integral_acceleration();
                 diag.n_des_W = n_des;
                 diag.h_B = h;
                 diag.n_fix_B = n_fix;

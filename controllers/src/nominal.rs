@@ -44,6 +44,7 @@ impl Default for NominalGains {
                 a_max_horizontal: 5.0,
                 a_max_vertical: 5.0,
                 integral_limit: 2.0,
+                horizontal_integral_error_limit: 0.0,
             },
             attitude_kp: [150.0, 150.0, 10.0],
             attitude_kd: [25.0, 25.0, 6.0],

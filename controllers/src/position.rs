@@ -12,6 +12,17 @@
 //! `|ki int| <= integral_limit` and frozen on an axis while that axis is saturated and the error
 //! would push it further (conditional integration, a standard anti-windup).
 //!
+//! The horizontal error fed to the integrator is clipped to `horizontal_integral_error_limit`
+//! (`int += clamp(e, -l, l) dt`). The integral is there to remove small steady biases, which show
+//! up as small errors (a bias `d` leaves `e = d / kp`), and for errors below the clip it is the
+//! plain integral. A large transient error, such as the 1-1.6 m excursion of the spin-up after a
+//! rotor failure, would otherwise be integrated at full size for seconds: with the paper's
+//! horizontal gains (kp 1, kd 2, ki 0.2; slow closed-loop pair near -0.31 +- 0.22i) the
+//! integral then carries ~1 m/s^2 when the vehicle is back and unwinds it in a second, slow
+//! 0.4 m overshoot 4-10 s later. Clipped, the integral still removes a larger bias (its rate is
+//! only bounded), and the overshoot is gone. The vertical axis (ki 0.5, kp 10) has no clip: it
+//! never sees such an excursion and it must absorb mass errors quickly.
+//!
 //! The fault-tolerant gains of the paper (DESIGN.md) are the default: kp `[1, 1, 10]`, kd
 //! `[2, 2, 8]`, ki `[0.2, 0.2, 0.5]`, limits 3 m/s^2 horizontal and 4 m/s^2 vertical.
 
@@ -69,6 +80,9 @@ pub struct PositionGains {
     pub a_max_vertical: f64,
     /// Bound on the integral's contribution `|ki int|` per axis (m/s^2). Default 2.
     pub integral_limit: f64,
+    /// Clip on the horizontal error fed to the integrator (m): `int += clamp(e, -l, l) dt` on x
+    /// and y. 0 integrates the raw error. Default 0.05 (see the module docs).
+    pub horizontal_integral_error_limit: f64,
 }
 
 impl Default for PositionGains {
@@ -80,6 +94,7 @@ impl Default for PositionGains {
             a_max_horizontal: 3.0,
             a_max_vertical: 4.0,
             integral_limit: 2.0,
+            horizontal_integral_error_limit: 0.05,
         }
     }
 }
@@ -99,6 +114,10 @@ impl PositionGains {
             ("a_max_horizontal", self.a_max_horizontal),
             ("a_max_vertical", self.a_max_vertical),
             ("integral_limit", self.integral_limit),
+            (
+                "horizontal_integral_error_limit",
+                self.horizontal_integral_error_limit,
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{prefix}.{name} must be finite and >= 0, got {v}"));
@@ -136,6 +155,11 @@ impl PositionLoop {
     /// Integral state `int (p_ref - p) dt` (m s).
     pub fn integral(&self) -> Vector3<f64> {
         self.integral
+    }
+
+    /// The integral's contribution `ki int (p_ref - p) dt` to the desired acceleration (m/s^2).
+    pub fn integral_acceleration(&self) -> Vector3<f64> {
+        Vector3::from(self.gains.ki).component_mul(&self.integral)
     }
 
     /// Clear the integral.
@@ -179,7 +203,13 @@ impl PositionLoop {
             let clipped = (limited[k] - unlimited[k]).abs() > 1e-12;
             let pushes = e[k] * unlimited[k] > 0.0;
             if integrate && !(clipped && pushes) && dt > 0.0 {
-                self.integral[k] += e[k] * dt;
+                let l = g.horizontal_integral_error_limit;
+                let e_in = if k < 2 && l > 0.0 {
+                    e[k].clamp(-l, l)
+                } else {
+                    e[k]
+                };
+                self.integral[k] += e_in * dt;
             }
             if ki[k] > 0.0 {
                 let bound = g.integral_limit / ki[k];
@@ -288,6 +318,26 @@ mod tests {
             p += v * dt;
         }
         assert!(p.norm() < 1e-3, "{p}");
+    }
+
+    #[test]
+    fn horizontal_integrator_input_is_clipped() {
+        // A 1.5 m horizontal error for 2 s integrates only 0.05 m * 2 s; the vertical is raw.
+        let mut l = PositionLoop::new(PositionGains::default());
+        let r = Reference::hover(Vector3::new(1.5, -1.5, 0.1));
+        for _ in 0..400 {
+            l.update(&Vector3::zeros(), &Vector3::zeros(), &r, 0.005);
+        }
+        let i = l.integral();
+        assert!((i.x - 0.1).abs() < 1e-9 && (i.y + 0.1).abs() < 1e-9, "{i}");
+        assert!((i.z - 0.2).abs() < 1e-9, "{i}");
+        let mut raw = PositionLoop::new(PositionGains {
+            horizontal_integral_error_limit: 0.0,
+            ..Default::default()
+        });
+        raw.update(&Vector3::zeros(), &Vector3::zeros(), &r, 0.005);
+        assert!((raw.integral().x - 1.5 * 0.005).abs() < 1e-12);
+        assert!((l.integral_acceleration().x - 0.2 * 0.1).abs() < 1e-9);
     }
 
     #[test]

@@ -97,21 +97,34 @@ fn robust_to_mass_inertia_mismatch_and_noise() {
 
 #[test]
 fn qp_allocation_flies_where_exact_allocation_saturates() {
+    // With the paper's plain 1 / h_3 thrust (eq. 9) the spin-up after a failure in hover saturates
+    // the rotors and the clipped exact allocation loses the vehicle; the QP keeps it. With the
+    // bounded tilt compensation (the default) the spin-up asks for less and the exact allocation
+    // is reported, not asserted.
     for (name, cfg) in both() {
         let mut exact = cfg.clone();
         exact.common_mut().allocation = AllocationMethod::Exact;
-        let le = run(&Scenario::hover(exact, 2));
-        let lq = run(&Scenario::hover(cfg, 2));
+        let mut exact_paper = exact.clone();
+        exact_paper.common_mut().thrust_tilt_floor = 0.0;
+        let mut qp_paper = cfg.clone();
+        qp_paper.common_mut().thrust_tilt_floor = 0.0;
+        let le = run(&Scenario::hover(exact_paper, 2));
+        let lq = run(&Scenario::hover(qp_paper, 2));
+        let ld = run(&Scenario::hover(exact, 2));
+        let lqd = run(&Scenario::hover(cfg, 2));
         let sat_e = le.saturated_fraction(2.0, 3.0);
         println!(
-            "{name} failure transient: exact crashed {:?} (saturated {:.0}% of 2-3 s), qp crashed {:?} (saturated {:.0}%)",
+            "{name} failure transient, plain eq. 9: exact crashed {:?} (saturated {:.0}% of 2-3 s), qp crashed {:?} (saturated {:.0}%); bounded thrust: exact crashed {:?} (saturated {:.0}%), qp crashed {:?}",
             le.crashed,
             100.0 * sat_e,
             lq.crashed,
-            100.0 * lq.saturated_fraction(2.0, 3.0)
+            100.0 * lq.saturated_fraction(2.0, 3.0),
+            ld.crashed,
+            100.0 * ld.saturated_fraction(2.0, 3.0),
+            lqd.crashed,
         );
         assert!(sat_e > 0.5);
-        assert!(lq.crashed.is_none());
+        assert!(lq.crashed.is_none() && lqd.crashed.is_none());
         assert!(
             le.crashed.is_some(),
             "{name}: exact allocation was expected to lose the vehicle"
@@ -301,4 +314,62 @@ fn pure_ndi_flies_from_the_relaxed_hover() {
         "pure NDI, failure in hover: crashed at {:?}",
         from_hover.crashed
     );
+}
+
+/// The post-failure excursion in hover (controllers/src/ftc.rs, "Thrust", and
+/// controllers/src/position.rs): with eq. (9)'s tilt compensation bounded and the horizontal
+/// integrator input clipped, the peak excursion and the RMSE over 3-13 s after the failure (the
+/// window of the hover experiments) are well below the paper's plain `1 / h_3` with the raw
+/// integral, which swings 1.6 m out and overshoots 0.4 m on the way back.
+#[test]
+fn spin_up_excursion_is_bounded_and_does_not_overshoot() {
+    for (name, cfg) in both() {
+        let mut paper = cfg.clone();
+        paper.common_mut().thrust_tilt_floor = 0.0;
+        paper.common_mut().position.horizontal_integral_error_limit = 0.0;
+        let mut m = Vec::new();
+        for c in [cfg, paper] {
+            let mut sc = Scenario::hover(c, 2);
+            sc.duration = T_FAIL + 13.0;
+            let log = run(&sc);
+            assert!(
+                log.crashed.is_none(),
+                "{name}: crashed at {:?}",
+                log.crashed
+            );
+            let peak = log
+                .rows
+                .iter()
+                .filter(|r| r.t >= T_FAIL)
+                .map(|r| (r.p - r.p_set).norm())
+                .fold(0.0, f64::max);
+            // The overshoot after the vehicle is back: the largest error 6-13 s after the failure.
+            let late = log
+                .rows
+                .iter()
+                .filter(|r| r.t >= T_FAIL + 6.0)
+                .map(|r| (r.p - r.p_set).norm())
+                .fold(0.0, f64::max);
+            let rmse = log.rmse_setpoint(T_FAIL + 3.0, T_FAIL + 13.0);
+            let spin = log.mean_spin(T_FAIL + 3.0, T_FAIL + 13.0);
+            m.push((peak, late, rmse, spin));
+        }
+        let [(peak, late, rmse, spin), (peak0, late0, rmse0, _)] = [m[0], m[1]];
+        println!(
+            "{name}: peak {peak:.3} m (plain eq. 9 + raw integral {peak0:.3}), largest error 6-13 s after {late:.3} m ({late0:.3}), RMSE 3-13 s {rmse:.3} m ({rmse0:.3}), spin {spin:.2} rad/s"
+        );
+        assert!((20.0..=25.0).contains(&spin), "{name}: spin {spin}");
+        assert!(
+            peak <= 1.4 && peak < peak0 - 0.2,
+            "{name}: peak {peak} vs {peak0}"
+        );
+        assert!(
+            late <= 0.15 && late < 0.5 * late0,
+            "{name}: late {late} vs {late0}"
+        );
+        assert!(
+            rmse <= 0.2 && rmse < 0.7 * rmse0,
+            "{name}: RMSE {rmse} vs {rmse0}"
+        );
+    }
 }

@@ -154,6 +154,8 @@ pub struct Row {
     pub h: Vector3<f64>,
     pub n_fix: Vector3<f64>,
     pub wrench: [f64; 4],
+    pub a_des: Vector3<f64>,
+    pub integral: Vector3<f64>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -201,7 +203,7 @@ impl Log {
         let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
         writeln!(
             f,
-            "t,x,y,z,x_set,y_set,z_set,x_ref,y_ref,z_ref,p,q,r,cmd0,cmd1,cmd2,cmd3,u0,u1,u2,u3,saturated,h1,h2,h3,n1,n2,n3,T,tx,ty"
+            "t,x,y,z,x_set,y_set,z_set,x_ref,y_ref,z_ref,p,q,r,cmd0,cmd1,cmd2,cmd3,u0,u1,u2,u3,saturated,h1,h2,h3,n1,n2,n3,T,tx,ty,ax,ay,az,ix,iy,iz"
         )?;
         for r in &self.rows {
             write!(
@@ -232,7 +234,7 @@ impl Log {
             )?;
             writeln!(
                 f,
-                ",{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.5},{:.5}",
+                ",{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
                 r.h.x,
                 r.h.y,
                 r.h.z,
@@ -241,7 +243,13 @@ impl Log {
                 r.n_fix.z,
                 r.wrench[0],
                 r.wrench[1],
-                r.wrench[2]
+                r.wrench[2],
+                r.a_des.x,
+                r.a_des.y,
+                r.a_des.z,
+                r.integral.x,
+                r.integral.y,
+                r.integral.z
             )?;
         }
         Ok(())
@@ -329,6 +337,8 @@ pub fn run(sc: &Scenario) -> Log {
             h: out.diagnostics.h_B,
             n_fix: out.diagnostics.n_fix_B,
             wrench: out.diagnostics.wrench,
+            a_des: out.diagnostics.a_des,
+            integral: out.diagnostics.position_integral,
         });
         if s.p_BinW.z < 0.05 || (s.p_BinW - reference.p).norm() > 5.0 || !s.p_BinW.z.is_finite() {
             log.crashed = Some(t);
