@@ -189,15 +189,33 @@ impl ImuFactor {
     }
 
     /// The upper-triangular square-root information `W` (`W^T W = covariance^-1`) of
-    /// [`ImuFactor::covariance`], fixed-size: the same matrix as the `SqrtInformation` of
-    /// [`ImuFactor::noise_model`] (symmetrized inverse, then Cholesky).
+    /// [`ImuFactor::covariance`], fixed-size: the matrix of the `SqrtInformation` of
+    /// [`ImuFactor::noise_model`] (symmetrized inverse, then Cholesky). The covariance is block
+    /// diagonal (the 9x9 preintegration block, the diagonal bias random walk), so `W` is too:
+    /// the 9x9 block is inverted and factorized on its own and the bias part is
+    /// `1 / sigma` per axis.
     pub fn sqrt_information(pim: &Preintegrated) -> Result<SMatrix<f64, 15, 15>, SolverError> {
         let not_pd = || SolverError::NotPositiveDefinite {
             what: "15x15 IMU covariance".into(),
         };
-        let inv = Self::covariance(pim).try_inverse().ok_or_else(not_pd)?;
-        let chol = nalgebra::Cholesky::new((inv + inv.transpose()) * 0.5).ok_or_else(not_pd)?;
-        Ok(chol.l().transpose())
+        let c = Self::covariance(pim);
+        let inv9 = c
+            .fixed_view::<9, 9>(0, 0)
+            .into_owned()
+            .try_inverse()
+            .ok_or_else(not_pd)?;
+        let chol = nalgebra::Cholesky::new((inv9 + inv9.transpose()) * 0.5).ok_or_else(not_pd)?;
+        let mut w = SMatrix::<f64, 15, 15>::zeros();
+        w.fixed_view_mut::<9, 9>(0, 0)
+            .copy_from(&chol.l().transpose());
+        for k in 9..15 {
+            let v = c[(k, k)];
+            if !(v.is_finite() && v > 0.0) {
+                return Err(not_pd());
+            }
+            w[(k, k)] = (1.0 / v).sqrt();
+        }
+        Ok(w)
     }
 
     /// Residual and the Jacobian blocks as fixed-size matrices.

@@ -461,3 +461,27 @@ fn tangent_scheme_so3_helpers_match_core_and_invert() {
         );
     }
 }
+
+#[test]
+fn block_sqrt_information_matches_the_full_inverse_and_cholesky() {
+    let mut rng = Rng::new(11);
+    for scheme in [Scheme::Tangent, Scheme::Manifold] {
+        let pim = integrate_all(scheme, ImuBias::default(), &random_samples(&mut rng, 40));
+        let w = super::factor::ImuFactor::sqrt_information(&pim).unwrap();
+        let c = super::factor::ImuFactor::covariance(&pim);
+        let inv = c.try_inverse().unwrap();
+        let full = nalgebra::Cholesky::new((inv + inv.transpose()) * 0.5)
+            .unwrap()
+            .l()
+            .transpose();
+        let rel = (w - full).amax() / full.amax();
+        assert!(rel < 1e-12, "{rel}");
+        // W^T W C = I, W upper triangular
+        let e = (w.transpose() * w * c - SMatrix::<f64, 15, 15>::identity()).amax();
+        assert!(e < 1e-6, "{e}");
+        assert_eq!(
+            w.lower_triangle() - SMatrix::<f64, 15, 15>::from_diagonal(&w.diagonal()),
+            SMatrix::<f64, 15, 15>::zeros()
+        );
+    }
+}

@@ -147,6 +147,10 @@ type Counts = (usize, usize, usize);
 struct Landmark {
     p: Vector3<f64>,
     p_init: Vector3<f64>,
+    /// Scratch: frames of the window that observe it (see `Smoother::count_observations`).
+    n_obs: usize,
+    /// Scratch: its index in the current solve (`usize::MAX`: not in it).
+    slot: usize,
 }
 
 /// The pose `T_WB` of a frame state for the solvers, its rotation re-orthonormalized through a
@@ -378,7 +382,15 @@ impl<C: Camera + 'static> Smoother<C> {
             if let Some(p) = init(&req)
                 && p.iter().all(|v| v.is_finite())
             {
-                self.landmarks.insert(track_id, Landmark { p, p_init: p });
+                self.landmarks.insert(
+                    track_id,
+                    Landmark {
+                        p,
+                        p_init: p,
+                        n_obs: 0,
+                        slot: usize::MAX,
+                    },
+                );
             }
         }
         self.frames.push_back(frame);
@@ -651,13 +663,23 @@ impl<C: Camera + 'static> Smoother<C> {
         }
     }
 
+    /// Set every landmark's `n_obs` to the number of window frames observing it.
+    fn count_observations(&mut self) {
+        for l in self.landmarks.values_mut() {
+            l.n_obs = 0;
+        }
+        for f in &self.frames {
+            for (id, _) in &f.obs {
+                if let Some(l) = self.landmarks.get_mut(id) {
+                    l.n_obs += 1;
+                }
+            }
+        }
+    }
+
     fn forget_unobserved(&mut self) {
-        let seen: HashSet<u64> = self
-            .frames
-            .iter()
-            .flat_map(|f| f.obs.iter().map(|o| o.0))
-            .collect();
-        self.landmarks.retain(|id, _| seen.contains(id));
+        self.count_observations();
+        self.landmarks.retain(|_, l| l.n_obs > 0);
     }
 
     /// Build the window problem and solve it; returns the summaries and
@@ -679,28 +701,39 @@ impl<C: Camera + 'static> Smoother<C> {
                 }
             }
         }
-        // landmarks with enough observations
-        let mut count: HashMap<u64, usize> = HashMap::default();
-        for f in &self.frames {
-            for (id, _) in &f.obs {
-                if self.landmarks.contains_key(id) {
-                    *count.entry(*id).or_insert(0) += 1;
-                }
-            }
-        }
-        let mut ids: Vec<u64> = count
+        // landmarks with enough observations, numbered in track-id order
+        self.count_observations();
+        let cfg = &self.config;
+        let min_obs = cfg.landmarks.min_observations.max(1);
+        let mut ids: Vec<u64> = self
+            .landmarks
             .iter()
-            .filter(|(_, n)| **n >= cfg.landmarks.min_observations.max(1))
+            .filter(|(_, l)| l.n_obs >= min_obs)
             .map(|(id, _)| *id)
             .collect();
         ids.sort_unstable();
-        let index: HashMap<u64, usize> = ids.iter().enumerate().map(|(i, id)| (*id, i)).collect();
+        for l in self.landmarks.values_mut() {
+            l.slot = usize::MAX;
+        }
+        let mut lm_p = Vec::with_capacity(ids.len());
+        let mut lm_init = Vec::with_capacity(ids.len());
+        for (i, id) in ids.iter().enumerate() {
+            let l = self.landmarks.get_mut(id).expect("counted landmark");
+            l.slot = i;
+            lm_p.push(l.p);
+            lm_init.push(l.p_init);
+        }
         let mut obs = Vec::new();
         let mut ranges = Vec::new();
         for (fi, f) in self.frames.iter().enumerate() {
             let mut n_here = 0;
             for (id, px) in &f.obs {
-                let Some(&li) = index.get(id) else { continue };
+                let Some(li) = self.landmarks.get(id).map(|l| l.slot) else {
+                    continue;
+                };
+                if li == usize::MAX {
+                    continue;
+                }
                 obs.push((fi, li, *px));
                 if cfg.range_factor.enabled
                     && let Some(h) = f.height
@@ -749,13 +782,9 @@ impl<C: Camera + 'static> Smoother<C> {
                 biases: self.frames.iter().map(|f| f.bias.to_vector()).collect(),
                 frame_factors,
                 imu,
-                landmarks: ids.iter().map(|id| self.landmarks[id].p).collect(),
-                landmark_prior: (cfg.landmarks.prior_sigma_m > 0.0).then(|| {
-                    (
-                        ids.iter().map(|id| self.landmarks[id].p_init).collect(),
-                        cfg.landmarks.prior_sigma_m,
-                    )
-                }),
+                landmarks: lm_p,
+                landmark_prior: (cfg.landmarks.prior_sigma_m > 0.0)
+                    .then_some((lm_init, cfg.landmarks.prior_sigma_m)),
                 obs,
                 ranges,
                 camera: self.camera.as_ref(),
