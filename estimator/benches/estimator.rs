@@ -8,8 +8,9 @@
 //!
 //! Before divan's table, one replay per (camera, back-end) prints the per-stage breakdown of
 //! [`ftq_estimator::StageTimes`] and the real-time factor (sensor seconds / wall seconds); the
-//! factor by on-CPU time of the replaying thread (`/proc/thread-self/schedstat`) is printed
-//! beside it, which is what the wall factor would be on an idle core (the machine is shared).
+//! factor by on-CPU time of the replaying thread (`/proc/thread-self/schedstat`, without the
+//! log check `Streams::validate` that `replay` starts with) is printed beside it, which is what
+//! the wall factor would be on an idle core (the machine is shared).
 //! Divan then times:
 //! - `replay::{frames,events}_{ground_pose,smoother}`: whole replays, default configuration
 //!   (the paper's front-end settings) with `vio.backend` set;
@@ -121,14 +122,23 @@ fn config(frontend: FrontendKind, backend: BackendKind, fast: bool, vio: bool) -
     cfg
 }
 
-/// One replay in the 1-thread pool; also returns the replaying thread's on-CPU seconds.
+/// One replay in the 1-thread pool; also returns the replaying thread's on-CPU seconds
+/// without the log check (`replay` starts with `Streams::validate`, outside its wall clock:
+/// ~25 ms for the 10 M events of the event log, 10-15 % of that replay; it is timed here on its
+/// own in the same thread and subtracted).
 fn run(cfg: &EstimatorConfig) -> (ReplayReport, Option<f64>) {
     let s = log(cfg.vio.frontend);
     pool().install(|| {
         let est = build_estimator(cfg, s).unwrap();
-        let c0 = thread_cpu_s();
+        let v0 = thread_cpu_s();
+        s.validate().unwrap();
+        let v1 = thread_cpu_s();
         let rep = replay(s, est, &ReplayOptions::default()).unwrap();
-        let cpu = thread_cpu_s().zip(c0).map(|(b, a)| b - a);
+        let c = thread_cpu_s();
+        let cpu = match (v0, v1, c) {
+            (Some(v0), Some(v1), Some(c)) => Some((c - v1) - (v1 - v0)),
+            _ => None,
+        };
         (rep, cpu)
     })
 }
