@@ -46,6 +46,8 @@ pub struct TexView<'a> {
     /// Per level: texels per metre, row stride, x mask, y mask, offset.
     levels: Vec<(f32, i32, i32, i32, i32)>,
     mean: f32,
+    /// Level-0 texel size (m) as `Texture::lod` uses it.
+    texel: f32,
     /// The coarsest level (the level of detail of rays that miss the ground).
     pub sky: f32,
 }
@@ -72,6 +74,7 @@ impl<'a> TexView<'a> {
             data,
             levels,
             mean: tex.mean() as f32,
+            texel: tex.texel_m() as f32,
             sky: (dims.len() - 1) as f32,
         }
     }
@@ -98,6 +101,7 @@ pub struct Batch {
 }
 
 impl Batch {
+    #[inline(always)]
     /// Lane `i`: bearing `b` (camera axes; `[0, 0, 0]` for a pixel that cannot be unprojected)
     /// read at level of detail `lod`. Unset lanes read nothing useful (they see the sky).
     pub fn set(&mut self, tex: &TexView, i: usize, b: &[f32; 3], lod: f32) {
@@ -129,6 +133,36 @@ impl Batch {
         self.f[i] = f;
         self.coarse[i] = coarse;
     }
+}
+
+/// Level of detail of `Texture::lod` for a footprint (m), with the view's constants.
+#[inline(always)]
+fn lod_of(tex: &TexView, footprint_m: f32) -> f32 {
+    (fastmath::ln((footprint_m / tex.texel).max(1.0)) * std::f32::consts::LOG2_E).min(tex.sky)
+}
+
+#[inline(always)]
+fn lods_generic(tex: &TexView, b: &[[f32; 3]], angle: &[f32], pose: &RayPose) -> [f32; LANES] {
+    let mut out = [tex.sky; LANES];
+    for (o, (b, a)) in out.iter_mut().zip(b.iter().zip(angle)) {
+        if let Some((_, _, t, cos)) = crate::render::ground_hit(b, pose) {
+            *o = lod_of(tex, t * a / cos.sqrt());
+        }
+    }
+    out
+}
+
+/// Level of detail of up to eight pixels (bearings `b`, angular sizes `angle`) at `pose`: the
+/// cameras' footprint rule `Texture::lod(t alpha / sqrt(cos i))` of [`crate::render`], the
+/// coarsest level for rays that miss the ground (and for lanes past `b.len()`).
+pub fn lods(tex: &TexView, b: &[[f32; 3]], angle: &[f32], pose: &RayPose) -> [f32; LANES] {
+    debug_assert!(b.len() <= LANES && angle.len() >= b.len());
+    #[cfg(target_arch = "x86_64")]
+    if use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { avx2::lods(tex, b, angle, pose) };
+    }
+    lods_generic(tex, b, angle, pose)
 }
 
 /// Bilinear read of one level (the math of `LevelRef::bilinear`).
@@ -363,35 +397,38 @@ mod avx2 {
         _mm256_set_ps(g(7), g(6), g(5), g(4), g(3), g(2), g(1), g(0))
     }
 
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn bilinear(data: &[f32], lv: &Level, x: __m256, y: __m256) -> __m256 {
-        let half = _mm256_set1_ps(0.5);
-        let x = _mm256_sub_ps(_mm256_mul_ps(x, lv.s), half);
-        let y = _mm256_sub_ps(_mm256_mul_ps(y, lv.s), half);
-        let (xi, yi) = (floor_i(x), floor_i(y));
-        let fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(xi));
-        let fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(yi));
-        let one = _mm256_set1_epi32(1);
-        let xa = _mm256_and_si256(xi, lv.wm);
-        let xb = _mm256_and_si256(_mm256_add_epi32(xi, one), lv.wm);
-        let ya = _mm256_add_epi32(
-            _mm256_mullo_epi32(_mm256_and_si256(yi, lv.hm), lv.w),
-            lv.off,
-        );
-        let yb = _mm256_add_epi32(
-            _mm256_mullo_epi32(_mm256_and_si256(_mm256_add_epi32(yi, one), lv.hm), lv.w),
-            lv.off,
-        );
-        let (a, b, c, e) = (
-            gather(data, _mm256_add_epi32(ya, xa)),
-            gather(data, _mm256_add_epi32(ya, xb)),
-            gather(data, _mm256_add_epi32(yb, xa)),
-            gather(data, _mm256_add_epi32(yb, xb)),
-        );
-        let top = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), fx));
-        let bot = _mm256_add_ps(c, _mm256_mul_ps(_mm256_sub_ps(e, c), fx));
-        _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), fy))
+    /// Bilinear read of one level (a macro so that it is always inlined into the AVX2
+    /// functions: `#[inline(always)]` cannot be combined with `#[target_feature]`).
+    macro_rules! bilinear {
+        ($data:expr, $lv:expr, $x:expr, $y:expr) => {{
+            let (data, lv, x, y): (&[f32], &Level, __m256, __m256) = ($data, $lv, $x, $y);
+            let half = _mm256_set1_ps(0.5);
+            let x = _mm256_sub_ps(_mm256_mul_ps(x, lv.s), half);
+            let y = _mm256_sub_ps(_mm256_mul_ps(y, lv.s), half);
+            let (xi, yi) = (floor_i(x), floor_i(y));
+            let fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(xi));
+            let fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(yi));
+            let one = _mm256_set1_epi32(1);
+            let xa = _mm256_and_si256(xi, lv.wm);
+            let xb = _mm256_and_si256(_mm256_add_epi32(xi, one), lv.wm);
+            let ya = _mm256_add_epi32(
+                _mm256_mullo_epi32(_mm256_and_si256(yi, lv.hm), lv.w),
+                lv.off,
+            );
+            let yb = _mm256_add_epi32(
+                _mm256_mullo_epi32(_mm256_and_si256(_mm256_add_epi32(yi, one), lv.hm), lv.w),
+                lv.off,
+            );
+            let (a, b, c, e) = (
+                gather(data, _mm256_add_epi32(ya, xa)),
+                gather(data, _mm256_add_epi32(ya, xb)),
+                gather(data, _mm256_add_epi32(yb, xa)),
+                gather(data, _mm256_add_epi32(yb, xb)),
+            );
+            let top = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), fx));
+            let bot = _mm256_add_ps(c, _mm256_mul_ps(_mm256_sub_ps(e, c), fx));
+            _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), fy))
+        }};
     }
 
     /// The batch in registers.
@@ -456,8 +493,8 @@ mod avx2 {
         let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
         let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
         let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
-        let a = bilinear(tex.data, &ln.l0, hx, hy);
-        let c = bilinear(tex.data, &ln.l1, hx, hy);
+        let a = bilinear!(tex.data, &ln.l0, hx, hy);
+        let c = bilinear!(tex.data, &ln.l1, hx, hy);
         let tri = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f));
         let v = _mm256_blendv_ps(a, tri, ln.coarse);
         let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
@@ -467,6 +504,44 @@ mod avx2 {
         } else {
             v
         }
+    }
+
+    /// `fastmath::ln` and the rule of `lod_of`, lane by lane.
+    #[target_feature(enable = "avx2")]
+    pub fn lods(tex: &TexView, b: &[[f32; 3]], angle: &[f32], pose: &RayPose) -> [f32; LANES] {
+        let mut bt = Batch::default();
+        let mut al = [0f32; LANES];
+        for (i, (b, a)) in b.iter().zip(angle).enumerate() {
+            (bt.bx[i], bt.by[i], bt.bz[i]) = (b[0], b[1], b[2]);
+            al[i] = *a;
+        }
+        let (r, p) = (&pose.r, &pose.p);
+        let (bx, by, bz) = (ld(&bt.bx), ld(&bt.by), ld(&bt.bz));
+        let dz = _mm256_add_ps(
+            _mm256_add_ps(
+                _mm256_mul_ps(_mm256_set1_ps(r[6]), bx),
+                _mm256_mul_ps(_mm256_set1_ps(r[7]), by),
+            ),
+            _mm256_mul_ps(_mm256_set1_ps(r[8]), bz),
+        );
+        let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
+        let cos = _mm256_xor_ps(dz, _mm256_set1_ps(-0.0));
+        let fp = _mm256_div_ps(_mm256_mul_ps(t, ld(&al)), _mm256_sqrt_ps(cos));
+        let q = _mm256_max_ps(
+            _mm256_div_ps(fp, _mm256_set1_ps(tex.texel)),
+            _mm256_set1_ps(1.0),
+        );
+        let l = _mm256_min_ps(
+            _mm256_mul_ps(ln8(q), _mm256_set1_ps(std::f32::consts::LOG2_E)),
+            _mm256_set1_ps(tex.sky),
+        );
+        let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
+        let l = _mm256_blendv_ps(l, _mm256_set1_ps(tex.sky), miss);
+        let mut out = [tex.sky; LANES];
+        if p[2] > 0.0 {
+            st(&mut out, l);
+        }
+        out
     }
 
     /// AVX2 build of `blur_generic`.
@@ -651,6 +726,27 @@ mod tests {
                 None => tex.mean() as f32,
             }
         };
+        // Levels of detail as the cameras compute them, at every pose.
+        for p in &poses {
+            let bs: Vec<[f32; 3]> = lanes.iter().map(|l| l.0).collect();
+            let al: Vec<f32> = (0..LANES).map(|i| 0.002 * (1 + i) as f32).collect();
+            let want: Vec<u32> = (0..LANES)
+                .map(|i| match ground_hit(&bs[i], p) {
+                    Some((_, _, t, cos)) => tex.lod(t * al[i] / cos.sqrt()),
+                    None => (tex.num_levels() - 1) as f32,
+                })
+                .map(f32::to_bits)
+                .collect();
+            for got in [lods_generic(&view, &bs, &al, p), lods(&view, &bs, &al, p)] {
+                assert_eq!(got.map(f32::to_bits).to_vec(), want);
+            }
+            let l5 = lods(&view, &bs[..5], &al[..5], p);
+            assert_eq!(
+                l5[..5].iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                want[..5]
+            );
+            assert!(l5[5..].iter().all(|&v| v == view.sky));
+        }
         let sums = [
             blur_generic(&view, &bt, &poses),
             blur_sum(&view, &bt, &poses),

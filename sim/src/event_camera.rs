@@ -75,7 +75,7 @@
 //! | `max_samples_per_packet` | 4000 | guard against absurd motion |
 
 use crate::batch::{
-    Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, log_samples, lowpass_factors,
+    Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, lods, log_samples, lowpass_factors,
 };
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::event_pixel::{Interval, Pixel, PixelConsts, TileOut, run_lanes};
@@ -475,7 +475,6 @@ impl EventCamera {
         let r_dark = params.shot_noise_rate_hz;
         let (fac, half) = (params.shot_noise_bright_factor, params.shot_noise_half_lux);
         let view = TexView::new(tex);
-        let sky = view.sky;
         let consts = PixelConsts {
             origin,
             refr,
@@ -531,15 +530,11 @@ impl EventCamera {
                 for (r, x0) in (0..rows).flat_map(|r| (0..tw).step_by(LANES).map(move |x| (r, x))) {
                     let nl = (tw - x0).min(LANES);
                     let k0 = r * tw + x0;
+                    let (bs, als) = (&tile.bearings[k0..k0 + nl], &tile.angles[k0..k0 + nl]);
+                    let lod = lods(&view, bs, als, &pose_lod);
                     let mut bt = Batch::default();
                     for l in 0..nl {
-                        let k = k0 + l;
-                        let b = &tile.bearings[k];
-                        let lod = match ground_hit(b, &pose_lod) {
-                            Some((_, _, t, cos)) => tex.lod(t * tile.angles[k] / cos.sqrt()),
-                            None => sky,
-                        };
-                        bt.set(&view, l, b, lod);
+                        bt.set(&view, l, &bs[l], lod[l]);
                     }
                     log_samples(&view, &bt, &photo, &steps, &mut input);
                     run_lanes(

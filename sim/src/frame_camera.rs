@@ -56,9 +56,9 @@
 //! T_min, T_max)` and `G = clamp(P / T, 1, G_max)`: exposure first, gain only once the exposure
 //! is capped (the usual machine-vision AE policy).
 
-use crate::batch::{Batch, LANES, TexView, blur_sum};
+use crate::batch::{Batch, LANES, TexView, blur_sum, lods};
 use crate::error::{SimError, invalid, non_negative, positive};
-use crate::render::{CameraGeometry, PoseHistory, RayPose, Sampling, TileGrid, ground_hit};
+use crate::render::{CameraGeometry, PoseHistory, RayPose, Sampling, TileGrid};
 use crate::world::World;
 use ftq_core::msg::{CameraInfo, Image};
 use ftq_core::rng::Rng;
@@ -347,7 +347,6 @@ impl FrameCamera {
         let tex = &world.texture;
         let grid = &self.tiles;
         let view = TexView::new(tex);
-        let sky = view.sky;
         let ts = grid.tile_px;
         out.par_chunks_mut(ts * w)
             .enumerate()
@@ -361,17 +360,13 @@ impl FrameCamera {
                         let mut x = x0;
                         while x < x0 + tw {
                             let nl = (x0 + tw - x).min(LANES);
+                            let k = y * w + x;
+                            let (bs, als) =
+                                (&geom.bearings[k..k + nl], &geom.pixel_angle[k..k + nl]);
+                            let lod = lods(&view, bs, als, &pose_lod);
                             let mut bt = Batch::default();
                             for l in 0..nl {
-                                let k = y * w + x + l;
-                                let b = &geom.bearings[k];
-                                let lod = match ground_hit(b, &pose_lod) {
-                                    Some((_, _, t, cos)) => {
-                                        tex.lod(t * geom.pixel_angle[k] / cos.sqrt())
-                                    }
-                                    None => sky,
-                                };
-                                bt.set(&view, l, b, lod);
+                                bt.set(&view, l, &bs[l], lod[l]);
                             }
                             let acc = blur_sum(&view, &bt, poses);
                             for l in 0..nl {
