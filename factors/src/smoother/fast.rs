@@ -14,8 +14,11 @@
 //! The frame block has 15 tangent dimensions per frame, `[dR, dp, v, b]`, `nf = 15 N`.
 //! - IMU factors (frame `k` to `k + 1`) are evaluated with fixed-size math
 //!   (`imu_residual`, 15x30 Jacobian), whitened by the segment's cached 15x15 square-root
-//!   information, and `J^T J` is scattered into the two diagonal and one sub-diagonal 15x15
-//!   blocks of the frame Hessian `A` (dense, lower triangle, column-major, `nf x nf`);
+//!   information `W`, and `J^T J` is scattered into the two diagonal and one sub-diagonal 15x15
+//!   blocks of the frame Hessian `A` (dense, lower triangle, column-major, `nf x nf`). `W` is
+//!   block diagonal, `diag(W_9, w_b)` (preintegration block, bias random walk), so only the 9
+//!   preintegration rows are dense (`W_9 J_9`, 9x24); the 6 bias rows add `w_b^2` terms (a
+//!   general `W` takes the full 15x30 path);
 //! - the other frame-only factors (priors, fixation, attitude and marginal priors; one to three
 //!   per window) are linearized through the [`ftq_solver::Factor`] trait;
 //! - landmark factors are grouped by landmark: each landmark has a list of links (frame,
@@ -28,8 +31,10 @@
 //! With `g = J^T e`, the Gauss-Newton step solves `H h = -g` by eliminating the landmarks:
 //! `S = A - sum_l B_l C_l^-1 B_l^T` is accumulated landmark by landmark into a dense copy of `A`
 //! (`T_a = B_a C_l^-1`, `S_ab -= T_a B_b^T` for the link pairs `a <= b`, lower triangle),
-//! `r = -g_f + sum_l B_l C_l^-1 g_l`; `S` is factorized in place by a dense Cholesky (faer,
-//! sequential) and `h_f = S^-1 r`, then `h_l = C_l^-1 (-g_l - B_l^T h_f)`. The Cauchy step is
+//! `r = -g_f + sum_l B_l C_l^-1 g_l`; `S` is factorized exploiting its structure (dense
+//! poses, block-tridiagonal velocity/bias chain; private module `smoother::reduced`; a quarter
+//! of the flops of a dense Cholesky; a dense faer Cholesky when a frame-only factor couples
+//! frames further apart) and `h_f = S^-1 r`, then `h_l = C_l^-1 (-g_l - B_l^T h_f)`. The Cauchy step is
 //! `h_sd = -(|g|^2 / g^T H g) g` with `g^T H g = g_f^T A g_f + sum_l (g_l^T C_l g_l + 2 sum_a
 //! g_fa^T B_a g_l)`; the dogleg step is the usual combination clipped to the trust radius
 //! `Delta`, accepted when the gain ratio exceeds 1e-3 (`Delta <- max(Delta, 3|h|)` above 0.75,
