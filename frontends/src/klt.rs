@@ -191,7 +191,9 @@ struct Scratch {
     dy: Vec<i16>,
     /// One row of interpolated, still interleaved `(Ix, Iy)`.
     row: Vec<i32>,
-    /// Sample positions of one row of the warped template.
+    /// Start of each row of the warped template, and all its sample positions (row-major).
+    x0: Vec<f32>,
+    y0: Vec<f32>,
     xs: Vec<f32>,
     ys: Vec<f32>,
 }
@@ -203,8 +205,10 @@ impl Scratch {
             dx: vec![0; win * win],
             dy: vec![0; win * win],
             row: vec![0; 2 * win],
-            xs: vec![0.0; win],
-            ys: vec![0.0; win],
+            x0: vec![0.0; win],
+            y0: vec![0.0; win],
+            xs: vec![0.0; win * win],
+            ys: vec![0.0; win * win],
         }
     }
 }
@@ -481,27 +485,31 @@ fn warped_sample(
 }
 
 /// Whether every sample of a row at `(xs, ys)` reads only inside the image and derivative
-/// buffers as the AVX2 kernel does (4 bytes at the sample and one row down, derivative pairs
+/// buffers as the AVX2 kernel does (2 bytes at the sample and one row down, derivative pairs
 /// at the 2 x 2 neighbourhood). Also rejects non-finite positions.
+///
+/// The positions of a row are accumulated by adding one constant step, and rounding is
+/// monotonic (`s + a >= s` for `a >= 0` gives `fl(s + a) >= s`), so each coordinate is
+/// monotonic along the row and its extremes are the two end points.
 #[cfg(target_arch = "x86_64")]
 fn rows_in_buffer(img: &Padded<u8>, deriv: &Padded<[i16; 2]>, xs: &[f32], ys: &[f32]) -> bool {
-    let mm = |v: &[f32]| {
-        v.iter()
-            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &x| {
-                (lo.min(x), hi.max(x))
-            })
+    let (Some(&x0), Some(&x1), Some(&y0), Some(&y1)) =
+        (xs.first(), xs.last(), ys.first(), ys.last())
+    else {
+        return false;
     };
-    let ((x0, x1), (y0, y1)) = (mm(xs), mm(ys));
+    let ((xa, xb), (ya, yb)) = ((x0.min(x1), x0.max(x1)), (y0.min(y1), y0.max(y1)));
     let lim = (1u64 << 24) as f32;
-    if !(x0 > -lim && y0 > -lim && x1 < lim && y1 < lim) {
+    // Also false for NaN.
+    if !(xa > -lim && ya > -lim && xb < lim && yb < lim) {
         return false;
     }
     let pad = img.pad as i64;
     let (fx0, fx1, fy0, fy1) = (
-        x0.floor() as i64,
-        x1.floor() as i64,
-        y0.floor() as i64,
-        y1.floor() as i64,
+        ifloor(xa) as i64,
+        ifloor(xb) as i64,
+        ifloor(ya) as i64,
+        ifloor(yb) as i64,
     );
     let stride = img.stride as i64;
     let last = (fy1 + 1 + pad) * stride + fx1 + pad;
@@ -509,7 +517,7 @@ fn rows_in_buffer(img: &Padded<u8>, deriv: &Padded<[i16; 2]>, xs: &[f32], ys: &[
         && fy0 >= -pad
         && img.stride == deriv.stride
         && img.pad == deriv.pad
-        && last + 3 < img.data.len() as i64
+        && last + 1 < img.data.len() as i64
         && last + 1 < deriv.data.len() as i64
         && img.data.len() < (1 << 31)
 }
@@ -552,20 +560,32 @@ fn template_warped(
     let stride = img.stride;
     let origin = img.index(0, 0) as isize;
     let simd = simd && has_avx2();
+    // The sample positions, row by row accumulated step by step from the row's start.
     for y in 0..win {
         let dy = y as f32 - half;
-        let (mut sx, mut sy) = (
-            u[0] - a_inv[0][0] * half + a_inv[0][1] * dy,
-            u[1] - a_inv[1][0] * half + a_inv[1][1] * dy,
-        );
-        // The sample positions of the row, accumulated step by step.
-        let (xs, ys) = (&mut s.xs[..win], &mut s.ys[..win]);
+        s.x0[y] = u[0] - a_inv[0][0] * half + a_inv[0][1] * dy;
+        s.y0[y] = u[1] - a_inv[1][0] * half + a_inv[1][1] * dy;
+    }
+    let mut first = 0;
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: AVX2 is present (`has_avx2`); the kernel is safe to call then.
+        unsafe {
+            first = avx2::positions(&s.x0[..win], a_inv[0][0], win, &mut s.xs);
+            avx2::positions(&s.y0[..win], a_inv[1][0], win, &mut s.ys);
+        }
+    }
+    for y in first..win {
+        let (mut sx, mut sy) = (s.x0[y], s.y0[y]);
         for x in 0..win {
-            xs[x] = sx;
-            ys[x] = sy;
+            s.xs[y * win + x] = sx;
+            s.ys[y * win + x] = sy;
             sx += a_inv[0][0];
             sy += a_inv[1][0];
         }
+    }
+    for y in 0..win {
+        let (xs, ys) = (&s.xs[y * win..(y + 1) * win], &s.ys[y * win..(y + 1) * win]);
         let k = y * win;
         let mut done = 0;
         #[cfg(target_arch = "x86_64")]

@@ -40,8 +40,8 @@ fn madd_acc(acc: __m256i, x: __m128i, y: __m128i) -> __m256i {
 ///
 /// # Safety
 /// For every `k`, with `fx = floor(xs[k])`, `fy = floor(ys[k])` and
-/// `i = origin + fy * stride + fx`: `i >= 0`, `i + stride + 3 < img.len()` and
-/// `i + stride + 1 < deriv.len()`; `img.len() < 2^31`. (Gathers read 4 bytes at `i` and at
+/// `i = origin + fy * stride + fx`: `i >= 0`, `i + stride + 1 < img.len()` and
+/// `i + stride + 1 < deriv.len()`; `img.len() < 2^31`. (It reads 2 bytes at `i` and at
 /// `i + stride`, and the derivative pairs at `i, i + 1, i + stride, i + stride + 1`.)
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2")]
@@ -67,12 +67,9 @@ pub(super) unsafe fn warped_row(
     let (t10, t11) = (_mm256_set1_ps(at[1][0]), _mm256_set1_ps(at[1][1]));
     let vstride = _mm256_set1_epi32(stride as i32);
     let vorigin = _mm256_set1_epi32(origin as i32);
-    let one_i = _mm256_set1_epi32(1);
     let lo_lim = _mm256_set1_epi32(-32767);
     let hi_lim = _mm256_set1_epi32(32767);
     let m8 = _mm256_set1_epi32(0xff);
-    let pimg = img.as_ptr() as *const i32;
-    let pder = deriv.as_ptr() as *const i32;
     let (mut s11, mut s12, mut s22) = (
         _mm256_setzero_si256(),
         _mm256_setzero_si256(),
@@ -96,23 +93,52 @@ pub(super) unsafe fn warped_row(
                 _mm256_cvttps_epi32(fx),
             ),
         );
-        let idx_s = _mm256_add_epi32(idx, vstride);
         let (oma, omb) = (_mm256_sub_ps(one, a), _mm256_sub_ps(one, b));
         let w00 = _mm256_mul_ps(oma, omb);
         let w01 = _mm256_mul_ps(a, omb);
         let w10 = _mm256_mul_ps(oma, b);
         let w11 = _mm256_mul_ps(a, b);
-        // SAFETY: the caller guarantees the gathered bytes and pairs are inside the buffers.
-        let (g0, g1, d00, d01, d10, d11) = unsafe {
+        // The 2 x 2 neighbourhoods by scalar loads (cheaper than gathers here): per lane the
+        // byte pair at i and at i + stride, the derivative pairs (i, i + 1) and one row down.
+        let mut lane = [0i32; 8];
+        // SAFETY: 8 i32 into an 8-element array.
+        unsafe { _mm256_storeu_si256(lane.as_mut_ptr() as *mut __m256i, idx) };
+        let (mut q0, mut q1) = ([0u16; 8], [0u16; 8]);
+        let (mut e0, mut e1) = ([0u64; 8], [0u64; 8]);
+        for l in 0..8 {
+            let i = lane[l] as usize;
+            // SAFETY: the caller guarantees i + stride + 1 < img.len() and
+            // i + stride + 1 < deriv.len() (unaligned reads of 2 bytes and 2 pairs).
+            unsafe {
+                q0[l] = (img.as_ptr().add(i) as *const u16).read_unaligned();
+                q1[l] = (img.as_ptr().add(i + stride) as *const u16).read_unaligned();
+                e0[l] = (deriv.as_ptr().add(i) as *const u64).read_unaligned();
+                e1[l] = (deriv.as_ptr().add(i + stride) as *const u64).read_unaligned();
+            }
+        }
+        // SAFETY: reads of the local arrays above (16 bytes each, 64 bytes for e0, e1).
+        let (g0, g1, a0, a1, b0, b1) = unsafe {
             (
-                _mm256_i32gather_epi32::<1>(pimg, idx),
-                _mm256_i32gather_epi32::<1>(pimg, idx_s),
-                _mm256_i32gather_epi32::<4>(pder, idx),
-                _mm256_i32gather_epi32::<4>(pder, _mm256_add_epi32(idx, one_i)),
-                _mm256_i32gather_epi32::<4>(pder, idx_s),
-                _mm256_i32gather_epi32::<4>(pder, _mm256_add_epi32(idx_s, one_i)),
+                _mm256_cvtepu16_epi32(_mm_loadu_si128(q0.as_ptr() as *const __m128i)),
+                _mm256_cvtepu16_epi32(_mm_loadu_si128(q1.as_ptr() as *const __m128i)),
+                _mm256_loadu_si256(e0.as_ptr() as *const __m256i),
+                _mm256_loadu_si256(e0.as_ptr().add(4) as *const __m256i),
+                _mm256_loadu_si256(e1.as_ptr() as *const __m256i),
+                _mm256_loadu_si256(e1.as_ptr().add(4) as *const __m256i),
             )
         };
+        // (pair at i, pair at i + 1) per lane -> the pairs at i of lanes 0..8, and at i + 1.
+        let split = |a: __m256i, b: __m256i| -> (__m256i, __m256i) {
+            let (fa, fb) = (_mm256_castsi256_ps(a), _mm256_castsi256_ps(b));
+            // Lanes (0, 1, 4, 5 | 2, 3, 6, 7); the 64-bit permute restores 0..8.
+            let even = _mm256_castps_si256(_mm256_shuffle_ps::<0b10_00_10_00>(fa, fb));
+            let odd = _mm256_castps_si256(_mm256_shuffle_ps::<0b11_01_11_01>(fa, fb));
+            (
+                _mm256_permute4x64_epi64::<0b11_01_10_00>(even),
+                _mm256_permute4x64_epi64::<0b11_01_10_00>(odd),
+            )
+        };
+        let ((d00, d01), (d10, d11)) = (split(a0, a1), split(b0, b1));
         let byte = |g: __m256i, sh: i32| -> __m256 {
             let v = if sh == 0 {
                 g
@@ -528,4 +554,76 @@ pub(super) fn fixed_row(
         hsum_i64(widen_add(z, s12)),
         hsum_i64(widen_add(z, s22)),
     )
+}
+
+/// Transpose 8 x 8 `f32` (`c[j]` lane `i` -> result `i` lane `j`).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn transpose8(c: [__m256; 8]) -> [__m256; 8] {
+    let t0 = _mm256_unpacklo_ps(c[0], c[1]);
+    let t1 = _mm256_unpackhi_ps(c[0], c[1]);
+    let t2 = _mm256_unpacklo_ps(c[2], c[3]);
+    let t3 = _mm256_unpackhi_ps(c[2], c[3]);
+    let t4 = _mm256_unpacklo_ps(c[4], c[5]);
+    let t5 = _mm256_unpackhi_ps(c[4], c[5]);
+    let t6 = _mm256_unpacklo_ps(c[6], c[7]);
+    let t7 = _mm256_unpackhi_ps(c[6], c[7]);
+    let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    [
+        _mm256_permute2f128_ps::<0x20>(u0, u4),
+        _mm256_permute2f128_ps::<0x20>(u1, u5),
+        _mm256_permute2f128_ps::<0x20>(u2, u6),
+        _mm256_permute2f128_ps::<0x20>(u3, u7),
+        _mm256_permute2f128_ps::<0x31>(u0, u4),
+        _mm256_permute2f128_ps::<0x31>(u1, u5),
+        _mm256_permute2f128_ps::<0x31>(u2, u6),
+        _mm256_permute2f128_ps::<0x31>(u3, u7),
+    ]
+}
+
+/// Sample positions of `rows` template rows of `win` columns, row-major into `out`: row `r`
+/// starts at `start[r]` and each next column adds `step` once (the scalar code's chain
+/// `s <- s + step`, evaluated for 8 rows at a time in the lanes of one register, then
+/// transposed; the values are the same). Rows past the last multiple of 8 are left to the
+/// caller; returns how many rows were written.
+#[target_feature(enable = "avx2")]
+pub(super) fn positions(start: &[f32], step: f32, win: usize, out: &mut [f32]) -> usize {
+    let rows = start.len() / 8 * 8;
+    assert!(out.len() >= start.len() * win);
+    let vstep = _mm256_set1_ps(step);
+    for g in (0..rows).step_by(8) {
+        // SAFETY: g + 8 <= rows <= start.len().
+        let mut v = unsafe { _mm256_loadu_ps(start.as_ptr().add(g)) };
+        let mut c = 0;
+        while c < win {
+            let mut cols = [_mm256_setzero_ps(); 8];
+            for col in cols.iter_mut() {
+                *col = v;
+                v = _mm256_add_ps(v, vstep);
+            }
+            let t = transpose8(cols);
+            let n = (win - c).min(8);
+            for (r, row) in t.iter().enumerate() {
+                let o = (g + r) * win + c;
+                if n == 8 {
+                    // SAFETY: o + 8 <= (g + r + 1) * win <= out.len().
+                    unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(o), *row) };
+                } else {
+                    let mut tmp = [0.0f32; 8];
+                    // SAFETY: 8 floats into an 8-element array.
+                    unsafe { _mm256_storeu_ps(tmp.as_mut_ptr(), *row) };
+                    out[o..o + n].copy_from_slice(&tmp[..n]);
+                }
+            }
+            c += 8;
+        }
+    }
+    rows
 }
