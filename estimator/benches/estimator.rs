@@ -124,9 +124,9 @@ fn config(frontend: FrontendKind, backend: BackendKind, fast: bool, vio: bool) -
 
 /// One replay in the 1-thread pool; also returns the replaying thread's on-CPU seconds
 /// without the log check (`replay` starts with `Streams::validate`, outside its wall clock:
-/// ~25 ms for the 10 M events of the event log, 10-15 % of that replay; it is timed here on its
+/// ~15 ms for the 10 M events of the event log, ~10 % of that replay; it is timed here on its
 /// own in the same thread and subtracted).
-fn run(cfg: &EstimatorConfig) -> (ReplayReport, Option<f64>) {
+fn run(cfg: &EstimatorConfig) -> (ReplayReport, Option<(f64, f64)>) {
     let s = log(cfg.vio.frontend);
     pool().install(|| {
         let est = build_estimator(cfg, s).unwrap();
@@ -136,7 +136,7 @@ fn run(cfg: &EstimatorConfig) -> (ReplayReport, Option<f64>) {
         let rep = replay(s, est, &ReplayOptions::default()).unwrap();
         let c = thread_cpu_s();
         let cpu = match (v0, v1, c) {
-            (Some(v0), Some(v1), Some(c)) => Some((c - v1) - (v1 - v0)),
+            (Some(v0), Some(v1), Some(c)) => Some(((c - v1) - (v1 - v0), v1 - v0)),
             _ => None,
         };
         (rep, cpu)
@@ -169,10 +169,11 @@ fn report_cfg(cfg: &EstimatorConfig, label: &str) {
         rep.score.map_or(f64::NAN, |s| s.ate_m),
         rep.score.map_or(f64::NAN, |s| s.yaw_err_max_deg),
         t.realtime_factor(),
-        cpu.map_or("no CPU clock".into(), |c| format!(
-            "{:.1}x by on-CPU time ({:.3} s)",
+        cpu.map_or("no CPU clock".into(), |(c, v)| format!(
+            "{:.1}x by on-CPU time ({:.3} s; log check {:.1} ms not counted)",
             t.sim_s / c,
-            c
+            c,
+            1e3 * v
         )),
     );
     eprintln!("{t}");
