@@ -2,7 +2,7 @@
 //! a failure, the peak horizontal excursion and the RMSE over 3-13 s after the failure (the
 //! window of the project's hover experiments), for NDI and LQR, every failed rotor.
 //!
-//! `cargo run --release -p ftq-controllers --example excursion -- [csv_dir] [all|one] [paper]`
+//! `cargo run --release -p ftq-controllers --example excursion -- [csv_dir] [all|one] [paper|new] [exact]`
 //! (`paper`: eq. (9) with the plain `1 / h_3` and the unclipped position integral).
 
 #[path = "../tests/common/mod.rs"]
@@ -17,6 +17,8 @@ fn main() -> std::io::Result<()> {
     if let Some(o) = &out {
         std::fs::create_dir_all(o)?;
     }
+    // Fourth argument "exact": the clipped exact allocation instead of the QP.
+    let exact = std::env::args().nth(4).as_deref() == Some("exact");
     // Third argument "paper": eq. (9) with the plain 1 / h_3 and the unclipped integral.
     let paper = std::env::args().nth(3).as_deref() == Some("paper");
     // Second argument: "all" for every failed rotor (default: rotor 2 only).
@@ -30,6 +32,9 @@ fn main() -> std::io::Result<()> {
     ] {
         for failed in rotors.clone() {
             let mut cfg = cfg.clone();
+            if exact {
+                cfg.common_mut().allocation = ftq_controllers::allocation::AllocationMethod::Exact;
+            }
             if paper {
                 let c = cfg.common_mut();
                 c.thrust_tilt_floor = 0.0;
