@@ -118,7 +118,7 @@ pub(super) struct FastProblem<'a, C: Camera> {
     pub landmarks: Vec<Vector3<f64>>,
     /// Landmark prior centre and sigma (None: no prior).
     pub landmark_prior: Option<(Vec<Vector3<f64>>, f64)>,
-    /// (frame, landmark, pixel).
+    /// (frame, landmark, pixel), each (frame, landmark) pair at most once.
     pub obs: Vec<(usize, usize, Vector2<f64>)>,
     /// (frame, landmark, height).
     pub ranges: Vec<(usize, usize, f64)>,
@@ -361,7 +361,11 @@ impl<C: Camera> FastProblem<'_, C> {
         let mut tmp: Vec<Option<Link>> = vec![None; count[nl]];
         let mut put = |li: usize, frame: usize, px: Option<Vector2<f64>>, h: Option<f64>| {
             let (s, e) = (count[li], fill[li]);
-            if let Some(link) = tmp[s..e].iter_mut().flatten().find(|l| l.frame == frame) {
+            // the pixels come first and name each (frame, landmark) pair at most once, so only a
+            // range reading looks for its pair's link
+            if h.is_some()
+                && let Some(link) = tmp[s..e].iter_mut().flatten().find(|l| l.frame == frame)
+            {
                 if px.is_some() {
                     link.pixel = px;
                 }
