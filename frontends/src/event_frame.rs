@@ -438,19 +438,20 @@ impl EventFrameBuilder {
         let sigma = if n > 0.0 { (s2 / n).sqrt() as f32 } else { 1.0 };
         let k = 127.0 / (3.0 * sigma.max(1e-6));
         // Round to nearest (ties to even) by the 2^23 trick, vectorisable unlike `as u8`.
-        let mut data = vec![0u8; self.votes.len()];
         let px = |v: f32| round_u8((128.0 + v * k).max(0.0).min(255.0));
-        if self.keep_votes {
-            for (d, &v) in data.iter_mut().zip(&self.votes) {
-                *d = px(v);
-            }
+        let data: Vec<u8> = if self.keep_votes {
+            self.votes.iter().map(|&v| px(v)).collect()
         } else {
             // Normalise and clear in the same pass (the lines are in cache once).
-            for (d, v) in data.iter_mut().zip(self.votes.iter_mut()) {
-                *d = px(*v);
-                *v = 0.0;
-            }
-        }
+            self.votes
+                .iter_mut()
+                .map(|v| {
+                    let d = px(*v);
+                    *v = 0.0;
+                    d
+                })
+                .collect()
+        };
         EventFrame {
             t_ns,
             image: GrayImage::new(self.width, self.height, data).expect("sensor size"),
