@@ -50,10 +50,18 @@
 //! ramp: the low-pass, the crossing times, and the end of the refractory period, where the
 //! reference is set to the interpolated level of that instant (so the event count does not
 //! depend on where the samples fall: 1 px per sample is within ~1 % of 0.5 px on the default
-//! scene at 20 rad/s, see `examples/sampling_check.rs` and the fidelity report). Each pixel runs
-//! over all its samples of the packet in one pass (its texture footprint stays in cache); tiles
-//! run in parallel (rayon) with their own random streams, and the packet's events are sorted by
-//! `(t, y, x, polarity)`, so the output is time-ordered and does not depend on the thread count.
+//! scene at 20 rad/s, see `examples/sampling_check.rs` and the fidelity report).
+//!
+//! # Evaluation order
+//!
+//! Runs of eight pixels of a tile row go over all their samples of the packet together (their
+//! texture footprints stay in cache): first the inputs `I`, `ln I` and the low-pass factors of
+//! every sample ([`crate::batch`]), then the pixel updates (`event_pixel`), both eight lanes at
+//! a time with AVX2 when the CPU has it and bit-identical to the one-pixel code otherwise
+//! (`FTQ_SIM_SCALAR=1` forces the scalar builds). Tiles run in parallel (rayon); pixel `k` of a
+//! tile draws its noise from its own stream, forked from the tile's random state at the packet
+//! start, and the packet's events are sorted by `(t, y, x, polarity)`, so the output is
+//! time-ordered and depends neither on the thread count nor on the evaluation order.
 
 //! # Constants (defaults)
 //!
