@@ -23,6 +23,11 @@
 //! [`select_bucketed`] keeps at most `max_features` corners spread over a grid: the strongest
 //! corner of each cell first (round robin over cells by descending score), never closer than
 //! `min_distance` to an existing track or an already selected corner.
+//!
+//! ## Speed
+//! On x86_64 CPUs with AVX2 the segment test and the score run on 32 pixels per step in `u8`
+//! lanes (module `avx2`); the scalar path is the reference, and tests require identical corner
+//! sets and scores from both.
 
 use crate::image::GrayImage;
 
@@ -244,8 +249,9 @@ fn corners_impl(img: &GrayImage, threshold: u8) -> (Vec<(usize, usize, u8)>, Vec
 /// non-maximum suppression; the same set as OpenCV's `FAST(img, kp, threshold, nms)` with
 /// `TYPE_9_16`, in row-major order. Without suppression the score is still reported.
 ///
-/// Speed: a strong necessary condition is tested on whole rows (vectorised, an AVX2 build when
-/// the CPU has it); the full segment test and the score run only on the pixels that pass.
+/// Speed: with AVX2 (images at least 38 px wide) the segment test and the score run on 32
+/// pixels at a time (module `avx2`); otherwise a strong necessary condition is tested on whole rows
+/// and the scalar full test and score run only on the pixels that pass.
 pub fn detect(img: &GrayImage, threshold: u8, nonmax_suppression: bool) -> Vec<Corner> {
     detect_with(img, threshold, nonmax_suppression, true)
 }

@@ -29,6 +29,14 @@
 //! into the new image, `g = A^-T grad I` (inverse-compositional style: `G` is computed once per
 //! level). Sampling of `J` is bilinear in `f32`. Each pyramid level may use its own window size
 //! (the paper: 24 px and 16 px patches on 2 levels).
+//!
+//! ## Speed
+//! On x86_64 CPUs with AVX2, hand-written kernels (module `avx2`) build the templates (fixed
+//! point: `madd` on 16 columns; warped: 8 samples per step, the sample positions of 8 rows per
+//! register) and evaluate the per-iteration residual and the final error (`madd` of the
+//! interpolated differences with the gradients). They perform the same integer and `f32`
+//! operations as the scalar code, so the results are bit-identical (tests compare both
+//! paths, and `examples/digest.rs` hashes the tracker output).
 
 use crate::pyramid::{KltLevel, KltPyramid, Padded};
 

@@ -17,6 +17,10 @@
 //! | [`triangulation`] | range-based landmark triangulation on the ground plane (eq. 13) |
 //! | [`points`] | `x,y` point CSV files (for `ftq track`) |
 //!
+//! Speed: FAST, the KLT templates and iterations, pyramids and event frames have AVX2 paths
+//! chosen at run time, bit-identical to the scalar code (tested; `examples/digest.rs` hashes
+//! the outputs of FAST, the tracker, the KLT and event frames for before/after checks).
+//!
 //! Agreement with OpenCV (tests/opencv_fixtures.rs, fixtures made once with OpenCV 5.1.0):
 //! identical FAST corner sets and scores; KLT positions within 1e-6 px (median) of
 //! `calcOpticalFlowPyrLK`.
