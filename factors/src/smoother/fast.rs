@@ -133,6 +133,18 @@ pub(super) struct FastProblem<'a, C: Camera> {
     pub initial_trust_radius: f64,
 }
 
+/// The result of a fast solve.
+pub(super) struct FastSolution {
+    pub poses: Vec<SE3>,
+    pub vels: Vec<Vector3<f64>>,
+    pub biases: Vec<VectorN<6>>,
+    pub landmarks: Vec<Vector3<f64>>,
+    /// Pixel error `|pi(p_C) - z|` of each [`FastProblem::obs`] at the solution (infinite when
+    /// it cannot be projected), when the solve evaluated it there (its last step was accepted).
+    pub pixel_errors: Option<Vec<f64>>,
+    pub summary: FastSummary,
+}
+
 /// Report of a fast solve.
 #[derive(Debug, Clone, Default)]
 pub struct FastSummary {
@@ -161,6 +173,8 @@ pub struct FastSummary {
 struct Link {
     frame: usize,
     pixel: Option<Vector2<f64>>,
+    /// Index of the pixel in [`FastProblem::obs`].
+    obs: usize,
     height: Option<f64>,
 }
 
@@ -201,6 +215,9 @@ pub struct FastWorkspace {
     links: Vec<Link>,
     state: State,
     trial: State,
+    /// Pixel errors per observation at `state` and at `trial` (see [`FastSolution`]).
+    px_err: Vec<f64>,
+    trial_px_err: Vec<f64>,
     /// Whether every frame-only factor stays within two consecutive frames, so that the reduced
     /// system has the structure [`super::reduced`] exploits.
     banded: bool,
@@ -359,30 +376,27 @@ impl<C: Camera> FastProblem<'_, C> {
         // upper bound of links per landmark; compacted below
         let mut fill = count.clone();
         let mut tmp: Vec<Option<Link>> = vec![None; count[nl]];
-        let mut put = |li: usize, frame: usize, px: Option<Vector2<f64>>, h: Option<f64>| {
-            let (s, e) = (count[li], fill[li]);
-            // the pixels come first and name each (frame, landmark) pair at most once, so only a
-            // range reading looks for its pair's link
-            if h.is_some()
-                && let Some(link) = tmp[s..e].iter_mut().flatten().find(|l| l.frame == frame)
-            {
-                if px.is_some() {
-                    link.pixel = px;
-                }
-                if h.is_some() {
+        let mut put =
+            |li: usize, frame: usize, px: Option<(usize, Vector2<f64>)>, h: Option<f64>| {
+                let (s, e) = (count[li], fill[li]);
+                // the pixels come first and name each (frame, landmark) pair at most once, so only a
+                // range reading looks for its pair's link
+                if h.is_some()
+                    && let Some(link) = tmp[s..e].iter_mut().flatten().find(|l| l.frame == frame)
+                {
                     link.height = h;
+                    return;
                 }
-                return;
-            }
-            tmp[e] = Some(Link {
-                frame,
-                pixel: px,
-                height: h,
-            });
-            fill[li] += 1;
-        };
-        for (fi, li, px) in &self.obs {
-            put(*li, *fi, Some(*px), None);
+                tmp[e] = Some(Link {
+                    frame,
+                    pixel: px.map(|p| p.1),
+                    obs: px.map_or(usize::MAX, |p| p.0),
+                    height: h,
+                });
+                fill[li] += 1;
+            };
+        for (k, (fi, li, px)) in self.obs.iter().enumerate() {
+            put(*li, *fi, Some((k, *px)), None);
         }
         for (fi, li, h) in &self.ranges {
             put(*li, *fi, None, Some(*h));
@@ -540,8 +554,9 @@ impl<C: Camera> FastProblem<'_, C> {
         }
     }
 
-    /// Total cost `1/2 sum rho` at `st`; None when not finite.
-    fn cost(&self, st: &State, ws: &FastWorkspace) -> Option<f64> {
+    /// Total cost `1/2 sum rho` at `st`; None when not finite. `px_err[k]` receives the pixel
+    /// error `|pi(p_C) - z|` of observation `k` (infinite when it cannot be projected).
+    fn cost(&self, st: &State, ws: &FastWorkspace, px_err: &mut [f64]) -> Option<f64> {
         let mut c = 0.0;
         if !self.frame_factors.is_empty() {
             let values = self.frame_values(st);
@@ -562,7 +577,22 @@ impl<C: Camera> FastProblem<'_, C> {
             for link in &ws.links[ws.link_start[li]..ws.link_start[li + 1]] {
                 let pose = &st.poses[link.frame];
                 if let Some(z) = &link.pixel {
-                    c += self.reproj(pose, l, z, false).0;
+                    let pc = self
+                        .extrinsic
+                        .body_to_camera(&(pose.r.transpose() * (l - pose.p)));
+                    let w = 1.0 / self.sigma_px;
+                    let mut e = match self.camera.project(&pc) {
+                        Some(px) => {
+                            let d = px - z;
+                            px_err[link.obs] = d.norm();
+                            d * w
+                        }
+                        None => {
+                            px_err[link.obs] = f64::INFINITY;
+                            Vector2::repeat(self.behind_penalty_px * w)
+                        }
+                    };
+                    c += robustify::<2, 9>(self.kernel, &mut e, None);
                 }
                 if let Some(h) = link.height {
                     let (r, _, _) = range_height_jacobians(pose, l, h, &self.range_offset);
@@ -863,18 +893,8 @@ impl<C: Camera> FastProblem<'_, C> {
         st.landmarks.extend_from_slice(&self.landmarks);
     }
 
-    /// Run the dogleg; returns the optimized poses, velocities, biases, landmarks.
-    #[allow(clippy::type_complexity)]
-    pub fn solve(
-        self,
-        ws: &mut FastWorkspace,
-    ) -> (
-        Vec<SE3>,
-        Vec<Vector3<f64>>,
-        Vec<VectorN<6>>,
-        Vec<Vector3<f64>>,
-        FastSummary,
-    ) {
+    /// Run the dogleg.
+    pub fn solve(self, ws: &mut FastWorkspace) -> FastSolution {
         let t0 = Instant::now();
         self.prepare(ws);
         let mut sum = FastSummary {
@@ -888,6 +908,8 @@ impl<C: Camera> FastProblem<'_, C> {
         let mut radius = self.initial_trust_radius;
         // Gauss-Newton step of the current linearization: None = not computed yet
         let mut gn: Option<bool> = None;
+        // whether ws.px_err holds the pixel errors at ws.state (computed by an accepted trial)
+        let mut px_err_valid = false;
         while sum.iterations < self.max_iterations {
             let gmax = ws
                 .gf
@@ -983,7 +1005,10 @@ impl<C: Camera> FastProblem<'_, C> {
             Self::retract(&ws.state, &hf, &hl, &mut trial);
             ws.hf = hf;
             ws.hl = hl;
-            let new_cost = self.cost(&trial, ws);
+            let mut err = std::mem::take(&mut ws.trial_px_err);
+            err.resize(self.obs.len(), f64::INFINITY);
+            let new_cost = self.cost(&trial, ws, &mut err);
+            ws.trial_px_err = err;
             sum.time_cost += tc.elapsed();
             let ratio = new_cost.map_or(f64::NEG_INFINITY, |nc| (cost - nc) / model_decrease);
             let accept = new_cost.is_some() && model_decrease > 0.0 && ratio > 1e-3;
@@ -1003,6 +1028,8 @@ impl<C: Camera> FastProblem<'_, C> {
             sum.accepted_steps += 1;
             std::mem::swap(&mut ws.state, &mut trial);
             ws.trial = trial;
+            std::mem::swap(&mut ws.px_err, &mut ws.trial_px_err);
+            px_err_valid = true;
             let old = cost;
             cost = nc;
             gn = None;
@@ -1018,13 +1045,14 @@ impl<C: Camera> FastProblem<'_, C> {
         sum.final_cost = cost;
         sum.time_total = t0.elapsed();
         let st = &ws.state;
-        (
-            st.poses.clone(),
-            st.vels.clone(),
-            st.biases.clone(),
-            st.landmarks.clone(),
-            sum,
-        )
+        FastSolution {
+            poses: st.poses.clone(),
+            vels: st.vels.clone(),
+            biases: st.biases.clone(),
+            landmarks: st.landmarks.clone(),
+            pixel_errors: px_err_valid.then(|| ws.px_err.clone()),
+            summary: sum,
+        }
     }
 }
 

@@ -142,6 +142,13 @@ struct Frame {
 pub(super) type NoisyFactor = (Box<dyn Factor>, NoiseModel);
 /// Landmarks, reprojection factors and range factors in a solve.
 type Counts = (usize, usize, usize);
+/// Summaries, counts and the fast backend's pixel errors of a solve.
+type SolveOutput = (
+    Option<Summary>,
+    Option<FastSummary>,
+    Counts,
+    Option<Vec<f64>>,
+);
 
 #[derive(Debug, Clone)]
 struct Landmark {
@@ -408,9 +415,9 @@ impl<C: Camera + 'static> Smoother<C> {
         }
         // 5. Solve.
         let t_solve = std::time::Instant::now();
-        let (summary, fast_summary, counts) = self.solve()?;
+        let (summary, fast_summary, counts, pixel_errors) = self.solve()?;
         let t_post = std::time::Instant::now();
-        self.cull();
+        self.cull(pixel_errors.as_deref());
         let newest = self.frames.back().expect("frame just added");
         Ok(FrameEstimate {
             t_ns: newest.t_ns,
@@ -685,7 +692,10 @@ impl<C: Camera + 'static> Smoother<C> {
     /// Build the window problem and solve it; returns the summaries and
     /// (landmarks, reprojection factors, range factors).
     #[allow(clippy::type_complexity)]
-    fn solve(&mut self) -> Result<(Option<Summary>, Option<FastSummary>, Counts), SmootherError> {
+    /// The fast backend also returns the pixel error of each solved observation at the solution
+    /// when it has them (see `FastSolution::pixel_errors`), in the order the observations were
+    /// collected (window frames in order, each frame's observations of solved landmarks).
+    fn solve(&mut self) -> Result<SolveOutput, SmootherError> {
         let cfg = &self.config;
         // frame-only factors: priors on the oldest frame, attitude priors (the IMU chain is
         // added below, as fixed-size terms for the fast backend or as factors for the generic one)
@@ -760,7 +770,7 @@ impl<C: Camera + 'static> Smoother<C> {
             && cfg.solver.optimizer == Optimizer::Dogleg
             && cfg.solver.linear_solver == LinearSolver::Schur
             && !hold_pose;
-        let (poses, vels, biases, lms, summary, fast_summary) = if fast {
+        let (poses, vels, biases, lms, summary, fast_summary, pixel_errors) = if fast {
             let mut imu = Vec::with_capacity(self.frames.len());
             for (w, a) in self.frames.iter().enumerate().take(self.frames.len() - 1) {
                 if let Some(seg) = &a.to_next {
@@ -797,7 +807,8 @@ impl<C: Camera + 'static> Smoother<C> {
                 max_iterations: cfg.solver.max_iterations,
                 initial_trust_radius: cfg.solver.initial_trust_radius,
             };
-            let (p, v, b, l, s) = problem.solve(&mut self.workspace);
+            let sol = problem.solve(&mut self.workspace);
+            let s = sol.summary;
             let summary = Summary {
                 initial_cost: s.initial_cost,
                 final_cost: s.final_cost,
@@ -811,7 +822,15 @@ impl<C: Camera + 'static> Smoother<C> {
                 num_parameters: self.frames.len() * 15 + ids.len() * 3,
                 num_residuals: counts.1 * 2 + counts.2,
             };
-            (p, v, b, l, summary, Some(s))
+            (
+                sol.poses,
+                sol.vels,
+                sol.biases,
+                sol.landmarks,
+                summary,
+                Some(s),
+                sol.pixel_errors,
+            )
         } else {
             for w in 0..self.frames.len().saturating_sub(1) {
                 let (a, b) = (&self.frames[w], &self.frames[w + 1]);
@@ -906,6 +925,7 @@ impl<C: Camera + 'static> Smoother<C> {
                     .collect(),
                 summary,
                 None,
+                None,
             )
         };
         for (k, f) in self.frames.iter_mut().enumerate() {
@@ -917,21 +937,30 @@ impl<C: Camera + 'static> Smoother<C> {
         for (id, p) in ids.iter().zip(lms) {
             self.landmarks.get_mut(id).expect("landmark").p = p;
         }
-        Ok((Some(summary), fast_summary, counts))
+        Ok((Some(summary), fast_summary, counts, pixel_errors))
     }
 
-    /// Remove observations that are behind the camera or far off after the solve.
-    fn cull(&mut self) {
+    /// Remove observations that are behind the camera or far off after the solve. `solved`:
+    /// the pixel errors of the solved observations at the solution, in the order of the solve
+    /// (see [`Smoother::solve`]); the other observations are projected here.
+    fn cull(&mut self, solved: Option<&[f64]>) {
         let max_err = self.config.landmarks.max_reprojection_error_px;
         let cam = self.camera.clone();
         let ext = self.extrinsic;
         let landmarks = &self.landmarks;
+        let mut k = 0;
         for f in self.frames.iter_mut() {
             let (r, p) = (f.state.R_WB, f.state.p_BinW);
             f.obs.retain(|(id, px)| {
                 let Some(l) = landmarks.get(id) else {
                     return true;
                 };
+                if let Some(errs) = solved
+                    && l.slot != usize::MAX
+                {
+                    k += 1;
+                    return errs[k - 1] <= max_err;
+                }
                 let pc = ext.body_to_camera(&(r.transpose() * (l.p - p)));
                 match cam.project(&pc) {
                     Some(q) => (q - px).norm() <= max_err,
@@ -939,6 +968,7 @@ impl<C: Camera + 'static> Smoother<C> {
                 }
             });
         }
+        debug_assert!(solved.is_none_or(|e| e.len() == k));
         self.forget_unobserved();
     }
 }
