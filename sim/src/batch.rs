@@ -397,6 +397,29 @@ mod avx2 {
         _mm256_set_ps(g(7), g(6), g(5), g(4), g(3), g(2), g(1), g(0))
     }
 
+    /// `(data[idx], data[idx + 1])` per lane, one 64-bit load per lane; every `idx + 1` must be
+    /// inside `data` (callers check that no lane is at its level's last column).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn pairs(data: &[f32], idx: __m256i) -> (__m256, __m256) {
+        let mut k = [0i32; LANES];
+        // SAFETY: eight i32.
+        unsafe { _mm256_storeu_si256(k.as_mut_ptr() as *mut __m256i, idx) };
+        // SAFETY: `k[i]` is a texel inside its level that is not at the end of its row (callers'
+        // check), so `k[i] + 1` is the next texel of the same row, inside `data`.
+        let q = |i: usize| unsafe {
+            debug_assert!((k[i] as usize) + 1 < data.len());
+            std::ptr::read_unaligned(data.as_ptr().add(k[i] as usize) as *const i64)
+        };
+        // Lanes (0, 1, 4, 5) and (2, 3, 6, 7), so that one shuffle per output restores the order.
+        let lo = _mm256_castsi256_ps(_mm256_set_epi64x(q(5), q(4), q(1), q(0)));
+        let hi = _mm256_castsi256_ps(_mm256_set_epi64x(q(7), q(6), q(3), q(2)));
+        (
+            _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi),
+            _mm256_shuffle_ps::<0b11_01_11_01>(lo, hi),
+        )
+    }
+
     /// Bilinear read of one level (a macro so that it is always inlined into the AVX2
     /// functions: `#[inline(always)]` cannot be combined with `#[target_feature]`).
     macro_rules! bilinear {
@@ -419,12 +442,20 @@ mod avx2 {
                 _mm256_mullo_epi32(_mm256_and_si256(_mm256_add_epi32(yi, one), lv.hm), lv.w),
                 lv.off,
             );
-            let (a, b, c, e) = (
-                gather(data, _mm256_add_epi32(ya, xa)),
-                gather(data, _mm256_add_epi32(ya, xb)),
-                gather(data, _mm256_add_epi32(yb, xa)),
-                gather(data, _mm256_add_epi32(yb, xb)),
-            );
+            let at_edge = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(xa, lv.wm)));
+            let (a, b, c, e) = if at_edge == 0 {
+                // No lane at its level's last column: each row's two texels are adjacent.
+                let (a, b) = pairs(data, _mm256_add_epi32(ya, xa));
+                let (c, e) = pairs(data, _mm256_add_epi32(yb, xa));
+                (a, b, c, e)
+            } else {
+                (
+                    gather(data, _mm256_add_epi32(ya, xa)),
+                    gather(data, _mm256_add_epi32(ya, xb)),
+                    gather(data, _mm256_add_epi32(yb, xa)),
+                    gather(data, _mm256_add_epi32(yb, xb)),
+                )
+            };
             let top = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), fx));
             let bot = _mm256_add_ps(c, _mm256_mul_ps(_mm256_sub_ps(e, c), fx));
             _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), fy))
