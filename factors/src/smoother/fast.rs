@@ -41,6 +41,10 @@
 //! `Delta <- Delta / 2` below 0.25). Every trial counts as one iteration of the budget. After the
 //! last accepted step no re-linearization is done (its result would not be used).
 //!
+//! The trial cost records each observation's pixel error; when the last step was accepted these
+//! are the errors at the solution, and the smoother's culling uses them instead of projecting
+//! again (`FastSolution::pixel_errors`).
+//!
 //! Every buffer lives in a [`FastWorkspace`] that the smoother keeps across updates, so an
 //! update allocates almost nothing (the frame-only trait factors allocate their small
 //! Jacobians).
