@@ -6,7 +6,7 @@
 //! stopping rules (`ftq_solver::SolverOptions` defaults), so both give the same steps to
 //! rounding (tested in `smoother::tests`) — except for residuals in a robust kernel's region of
 //! negative curvature (Huber beyond its scale, Cauchy), where this backend only rescales by
-//! `sqrt(rho')` (see [`robustify`]) while `ftq_solver::RobustKernel::correct` applies the Triggs
+//! `sqrt(rho')` (see `robustify`) while `ftq_solver::RobustKernel::correct` applies the Triggs
 //! correction, which is singular for Huber there.
 //!
 //! # Layout
