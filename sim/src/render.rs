@@ -129,8 +129,10 @@ pub struct CameraGeometry {
     pub bearings: Vec<[f32; 3]>,
     /// Angular size of each pixel (rad).
     pub pixel_angle: Vec<f32>,
-    /// Probe pixels (grid incl. corners) for the image-motion estimate.
+    /// Probe pixels (grid incl. corners) for the image-motion estimate, and their
+    /// (unnormalized) unprojections.
     probes: Vec<Vector2<f64>>,
+    probe_bc: Vec<Option<Vector3<f64>>>,
 }
 
 impl CameraGeometry {
@@ -172,6 +174,7 @@ impl CameraGeometry {
                 ));
             }
         }
+        let probe_bc = probes.iter().map(|q| model.unproject(q)).collect();
         Ok(CameraGeometry {
             info: info.clone(),
             model,
@@ -179,6 +182,7 @@ impl CameraGeometry {
             bearings,
             pixel_angle,
             probes,
+            probe_bc,
         })
     }
 
@@ -228,8 +232,8 @@ impl CameraGeometry {
         let (ra, pa) = self.camera_pose(a);
         let (rb, pb) = self.camera_pose(b);
         let mut max: f64 = 0.0;
-        for px in &self.probes {
-            let Some(bc) = self.model.unproject(px) else {
+        for (px, bc) in self.probes.iter().zip(&self.probe_bc) {
+            let Some(bc) = *bc else {
                 continue;
             };
             let d = ra * bc;
