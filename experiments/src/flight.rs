@@ -467,6 +467,10 @@ fn build_estimator(opts: &FlightOptions, sim: &Simulator) -> Result<Estimator> {
     if camera == CameraChoice::None {
         cfg.vio.enabled = false;
     }
+    // The range sensor's mount is a known extrinsic of the vehicle (like T_BC): the estimator
+    // uses the simulated one, so the height filter and the range factor see the sensor where it
+    // is (3 cm below the c.g. by default) rather than at the c.g.
+    cfg.height.p_rinb = opts.scenario.sensors.range.p_SinB;
     ftq_estimator::build_estimator_for(
         &cfg,
         sim.camera_info().as_ref(),
