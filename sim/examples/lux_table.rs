@@ -14,23 +14,9 @@ fn main() {
     let ms = args.first().copied().unwrap_or(20);
     let noise_ms = args.get(1).copied().unwrap_or(200);
     let tex = default_texture().expect("texture");
-    println!(
-        "| env lux | cam lux | exposure (ms) | gain (dB) | mean DN | SNR | events/s | dropped | noise (ev/s/px) |"
-    );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("{}", ftq_sim::fidelity::LuxRow::MARKDOWN_HEADER);
     for lux in [500.0, 100.0, 50.0, 10.0, 1.0] {
         let r = lux_row(&tex, lux, 20.0, ms, noise_ms).expect("row");
-        println!(
-            "| {} | {:.1} | {:.2} | {:.1} | {:.0} | {:.1} | {:.2e} | {:.0} % | {:.3} |",
-            r.env_lux,
-            r.cam_lux,
-            r.exposure_s * 1e3,
-            r.gain_db,
-            r.mean_dn,
-            r.snr,
-            r.event_rate,
-            100.0 * r.dropped_fraction,
-            r.noise_rate_per_px
-        );
+        println!("{}", r.markdown_row());
     }
 }

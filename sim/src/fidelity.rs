@@ -224,6 +224,29 @@ pub struct LuxRow {
     pub noise_rate_per_px: f64,
 }
 
+impl LuxRow {
+    /// Header of the Markdown table whose rows [`LuxRow::markdown_row`] writes.
+    pub const MARKDOWN_HEADER: &'static str = "| env lux | cam lux | exposure (ms) | gain (dB) | \
+        mean DN | SNR | events/s | dropped by readout | noise (ev/s/px) |\n\
+        | --- | --- | --- | --- | --- | --- | --- | --- | --- |";
+
+    /// This row as one line of the Markdown table of [`LuxRow::MARKDOWN_HEADER`].
+    pub fn markdown_row(&self) -> String {
+        format!(
+            "| {} | {:.1} | {:.2} | {:.1} | {:.0} | {:.1} | {:.2e} | {:.0} % | {:.3} |",
+            self.env_lux,
+            self.cam_lux,
+            self.exposure_s * 1e3,
+            self.gain_db,
+            self.mean_dn,
+            self.snr,
+            self.event_rate,
+            100.0 * self.dropped_fraction,
+            self.noise_rate_per_px
+        )
+    }
+}
+
 /// Frame and event statistics at `env_lux` (see [`LuxRow`]).
 pub fn lux_row(
     texture: &Texture,
@@ -279,6 +302,30 @@ pub fn spin_check(params: &DynamicsParams) -> Result<Vec<crate::dynamics::Relaxe
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lux_rows_fit_the_table_header() {
+        let r = LuxRow {
+            env_lux: 50.0,
+            cam_lux: 7.3,
+            exposure_s: 0.012,
+            gain_db: 4.3,
+            mean_dn: 100.0,
+            snr: 58.0,
+            event_rate: 1.2e7,
+            dropped_fraction: 0.36,
+            noise_rate_per_px: 0.999,
+        };
+        let cols = |l: &str| l.matches('|').count();
+        let row = r.markdown_row();
+        for line in LuxRow::MARKDOWN_HEADER.lines() {
+            assert_eq!(cols(line), cols(&row), "{line} / {row}");
+        }
+        assert_eq!(
+            row,
+            "| 50 | 7.3 | 12.00 | 4.3 | 100 | 58.0 | 1.20e7 | 36 % | 0.999 |"
+        );
+    }
 
     #[test]
     fn blur_within_ten_percent() {

@@ -87,26 +87,12 @@ pub fn run(a: SimCheckArgs) -> Result<()> {
         "## Illuminance table (hover at 2 m; events under a {} rad/s yaw)\n",
         a.spin
     );
-    println!(
-        "| env lux | cam lux | exposure (ms) | gain (dB) | mean DN | SNR | events/s | dropped by readout | noise (ev/s/px) |"
-    );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("{}", fidelity::LuxRow::MARKDOWN_HEADER);
     let noise_ms = (a.noise_ms / 5).max(1) * 5;
     for &lux in &a.lux {
         let r = fidelity::lux_row(&tex, lux, a.spin, ms, noise_ms)
             .with_context(|| format!("lux {lux}"))?;
-        println!(
-            "| {} | {:.1} | {:.2} | {:.1} | {:.0} | {:.1} | {:.2e} | {:.0} % | {:.3} |",
-            r.env_lux,
-            r.cam_lux,
-            r.exposure_s * 1e3,
-            r.gain_db,
-            r.mean_dn,
-            r.snr,
-            r.event_rate,
-            100.0 * r.dropped_fraction,
-            r.noise_rate_per_px
-        );
+        println!("{}", r.markdown_row());
     }
     Ok(())
 }
