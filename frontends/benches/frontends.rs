@@ -131,31 +131,15 @@ fn klt_100_warped(b: divan::Bencher) {
     b.bench(|| track_warped(&p0, &p1, divan::black_box(&s), &params).len());
 }
 
-/// `img` rotated by `angle` about its centre (bilinear, border clamped).
-fn rotated(img: &GrayImage, angle: f64) -> GrayImage {
-    let (w, h) = (img.width(), img.height());
-    let (c, s) = (angle.cos(), angle.sin());
-    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
-    GrayImage::from_fn(w, h, |x, y| {
-        // Inverse map: output pixel -> source pixel.
-        let (dx, dy) = (x as f64 - cx, y as f64 - cy);
-        let sx = (cx + c * dx + s * dy).clamp(0.0, w as f64 - 1.001);
-        let sy = (cy - s * dx + c * dy).clamp(0.0, h as f64 - 1.001);
-        let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
-        let (a, b) = (sx - x0 as f64, sy - y0 as f64);
-        let v = (1.0 - a) * (1.0 - b) * img.get(x0, y0) as f64
-            + a * (1.0 - b) * img.get(x0 + 1, y0) as f64
-            + (1.0 - a) * b * img.get(x0, y0 + 1) as f64
-            + a * b * img.get(x0 + 1, y0 + 1) as f64;
-        v.round() as u8
-    })
-}
-
 #[divan::bench]
 fn klt_100_warped_rot25deg(b: divan::Bencher) {
     let (i0, _) = frames();
     let angle = 25f64.to_radians();
-    let i1 = rotated(&i0, angle);
+    let i1 = i0.rotated_about(
+        angle,
+        (i0.width() as f64 - 1.0) / 2.0,
+        (i0.height() as f64 - 1.0) / 2.0,
+    );
     let (w, h) = (i0.width() as f32, i0.height() as f32);
     let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
     let (c, s) = (angle.cos() as f32, angle.sin() as f32);

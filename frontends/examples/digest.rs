@@ -36,24 +36,6 @@ fn fnv() -> Fnv {
     Fnv(0xcbf2_9ce4_8422_2325)
 }
 
-/// `img` rotated by `angle` about `(cx, cy)` (bilinear, border clamped).
-fn rotated(img: &GrayImage, angle: f64, cx: f64, cy: f64) -> GrayImage {
-    let (w, h) = (img.width(), img.height());
-    let (c, s) = (angle.cos(), angle.sin());
-    GrayImage::from_fn(w, h, |x, y| {
-        let (dx, dy) = (x as f64 - cx, y as f64 - cy);
-        let sx = (cx + c * dx + s * dy).clamp(0.0, w as f64 - 1.001);
-        let sy = (cy - s * dx + c * dy).clamp(0.0, h as f64 - 1.001);
-        let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
-        let (a, b) = (sx - x0 as f64, sy - y0 as f64);
-        let v = (1.0 - a) * (1.0 - b) * img.get(x0, y0) as f64
-            + a * (1.0 - b) * img.get(x0 + 1, y0) as f64
-            + (1.0 - a) * b * img.get(x0, y0 + 1) as f64
-            + a * b * img.get(x0 + 1, y0 + 1) as f64;
-        v.round() as u8
-    })
-}
-
 fn main() {
     let dir = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -66,7 +48,7 @@ fn main() {
     let (cx, cy) = (192.0, 125.0);
     let step = 0.35;
     let frames: Vec<GrayImage> = (0..12)
-        .map(|k| rotated(&img, step * k as f64, cx, cy))
+        .map(|k| img.rotated_about(step * k as f64, cx, cy))
         .collect();
 
     let mut h = fnv();
@@ -109,7 +91,7 @@ fn main() {
     let mut h = fnv();
     let (p0, p1) = (
         KltPyramid::new(&frames[0], 3, 21, true),
-        KltPyramid::new(&rotated(&img, 0.05, cx, cy), 3, 21, true),
+        KltPyramid::new(&img.rotated_about(0.05, cx, cy), 3, 21, true),
     );
     let pts: Vec<[f32; 2]> = detect(&frames[0], 18, true)
         .iter()

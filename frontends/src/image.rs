@@ -60,6 +60,25 @@ impl GrayImage {
             data,
         }
     }
+    /// This image with its content rotated by `angle` (rad) about the pixel `(cx, cy)`:
+    /// output pixel `p` samples the input bilinearly at `c + R(-angle) (p - c)`, clamped to the
+    /// image, and rounds to 8 bits. Synthetic in-plane rotations for benches and digests.
+    pub fn rotated_about(&self, angle: f64, cx: f64, cy: f64) -> GrayImage {
+        let (w, h) = (self.width(), self.height());
+        let (c, s) = (angle.cos(), angle.sin());
+        GrayImage::from_fn(w, h, |x, y| {
+            let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+            let sx = (cx + c * dx + s * dy).clamp(0.0, w as f64 - 1.001);
+            let sy = (cy - s * dx + c * dy).clamp(0.0, h as f64 - 1.001);
+            let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
+            let (a, b) = (sx - x0 as f64, sy - y0 as f64);
+            let v = (1.0 - a) * (1.0 - b) * self.get(x0, y0) as f64
+                + a * (1.0 - b) * self.get(x0 + 1, y0) as f64
+                + (1.0 - a) * b * self.get(x0, y0 + 1) as f64
+                + a * b * self.get(x0 + 1, y0 + 1) as f64;
+            v.round() as u8
+        })
+    }
 
     /// Copy the pixels of a sensor message (checks the buffer size).
     pub fn from_msg(img: &Image) -> Result<Self, FrontendError> {
@@ -162,6 +181,17 @@ impl GrayImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rotated_about_the_centre() {
+        let img = GrayImage::from_fn(7, 5, |x, y| (10 * x + 3 * y) as u8);
+        assert_eq!(img.rotated_about(0.0, 3.0, 2.0).data(), img.data());
+        // Half a turn about the centre maps (x, y) to (6 - x, 4 - y) (up to the border clamp).
+        let r = img.rotated_about(std::f64::consts::PI, 3.0, 2.0);
+        for (x, y) in [(1, 1), (3, 2), (5, 3), (2, 3)] {
+            assert_eq!(r.get(x, y), img.get(6 - x, 4 - y), "({x}, {y})");
+        }
+    }
 
     #[test]
     fn rejects_bad_buffers() {
