@@ -335,9 +335,10 @@ pub fn log_samples(
     log_generic(tex, bt, pr, steps, out)
 }
 
-/// The same kernels in AVX2 intrinsics, operation for operation.
+/// The same kernels in AVX2 intrinsics, operation for operation, and the lane load / store
+/// helpers the other AVX2 kernels of the crate (`event_pixel`) share.
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
+pub(crate) mod avx2 {
     use super::*;
     use std::arch::x86_64::*;
 
@@ -352,23 +353,26 @@ mod avx2 {
         _mm256_add_epi32(i, lt)
     }
 
+    /// Eight f32 lanes from an array.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn ld(a: &[f32; LANES]) -> __m256 {
+    pub(crate) fn ld(a: &[f32; LANES]) -> __m256 {
         // SAFETY: eight f32.
         unsafe { _mm256_loadu_ps(a.as_ptr()) }
     }
 
+    /// Eight i32 lanes from an array.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn ldi(a: &[i32; LANES]) -> __m256i {
+    pub(crate) fn ldi(a: &[i32; LANES]) -> __m256i {
         // SAFETY: eight i32.
         unsafe { _mm256_loadu_si256(a.as_ptr() as *const __m256i) }
     }
 
+    /// Eight f32 lanes into an array.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn st(a: &mut [f32; LANES], v: __m256) {
+    pub(crate) fn st(a: &mut [f32; LANES], v: __m256) {
         // SAFETY: eight f32.
         unsafe { _mm256_storeu_ps(a.as_mut_ptr(), v) }
     }

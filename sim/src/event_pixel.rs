@@ -210,21 +210,8 @@ pub(crate) fn run_lanes(
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::*;
+    use crate::batch::avx2::{ld, st};
     use std::arch::x86_64::*;
-
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn ld(a: &[f32; LANES]) -> __m256 {
-        // SAFETY: eight f32.
-        unsafe { _mm256_loadu_ps(a.as_ptr()) }
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn st(a: &mut [f32; LANES], v: __m256) {
-        // SAFETY: eight f32.
-        unsafe { _mm256_storeu_ps(a.as_mut_ptr(), v) }
-    }
 
     /// Bit `l` set where lane `l` of the f64 lanes `v[0..8]` is `> t` (`gt`) or `<= t`.
     #[inline]
