@@ -570,18 +570,9 @@ impl EventCamera {
         }
         drop(outs);
         // Time order; ties by pixel and polarity, so the order is a function of the events
-        // alone (not of the tiling or the thread count).
+        // alone (not of the tiling or the thread count): a radix sort of packed keys.
         let (w, h) = (self.geom.width(), self.geom.height());
-        if w <= 1 << 9 && h <= 1 << 9 && t_ns - t0 < 1 << 44 {
-            events.par_sort_unstable_by_key(|e| {
-                (((e.t_ns - t0) as u64) << 19)
-                    | ((e.y as u64) << 10)
-                    | ((e.x as u64) << 1)
-                    | e.polarity as u64
-            });
-        } else {
-            events.par_sort_unstable_by_key(|e| (e.t_ns, e.y, e.x, e.polarity));
-        }
+        crate::radix::sort_events(&mut events);
         // Readout limit.
         let mut dropped = 0;
         if self.params.max_event_rate_hz > 0.0 {

@@ -49,6 +49,7 @@ pub mod fastmath;
 pub mod fidelity;
 pub mod frame_camera;
 pub mod imu;
+mod radix;
 pub mod range;
 pub mod render;
 pub mod scenario;
