@@ -70,7 +70,8 @@ type M6 = SMatrix<f64, 6, 6>;
 type V6 = SMatrix<f64, 6, 1>;
 type M15 = SMatrix<f64, 15, 15>;
 type M9 = SMatrix<f64, 9, 9>;
-type M9x24 = SMatrix<f64, 9, 24>;
+type M15x6 = SMatrix<f64, 15, 6>;
+type V15 = SMatrix<f64, 15, 1>;
 
 /// Stopping rules of `ftq_solver::SolverOptions::default()` (the generic path's).
 const FUNCTION_TOLERANCE: f64 = 1e-8;
@@ -105,6 +106,65 @@ impl<'a> ImuTerm<'a> {
             pim,
             sqrt_info,
             split,
+        }
+    }
+
+    /// The unwhitened residual `r` at `st` and, with `jac`, its six Jacobian blocks (pose_i,
+    /// v_i, b_i, pose_j, v_j, b_j; see [`IMU_BLOCKS`]).
+    fn raw_residual(&self, st: &State, jac: bool) -> (V15, Option<[M15x6; 6]>) {
+        let (i, k) = (self.frame, self.frame + 1);
+        imu_residual(
+            self.pim,
+            [&st.poses[i], &st.poses[k]],
+            [&st.vels[i], &st.vels[k]],
+            [&st.biases[i], &st.biases[k]],
+            jac,
+        )
+    }
+
+    /// The whitened residual `e = W r` at `st` (the cost's term is `|e|^2`).
+    fn whitened_residual(&self, st: &State) -> V15 {
+        let (mut e, _) = self.raw_residual(st, false);
+        mul_upper_in_place(&self.sqrt_info, &mut e);
+        e
+    }
+
+    /// Linearizes the factor at `st`: adds the lower triangle of `J^T J` to the 30x30 block of
+    /// `a` (`nf x nf`, column-major) at the factor's two frames, `J^T e` to `g` and `|e|^2` to
+    /// `cost`, for the whitened `e = W r`, `J = W dr/dx`.
+    ///
+    /// With a block-diagonal `W = diag(W_9, w_b)` only the 9 preintegration rows
+    /// `W_9 J_9` (columns pose_i, v_i, b_i, pose_j, v_j) are dense; the 6 bias random-walk rows
+    /// `e_b = w_b (b_j - b_i)` have `d e_b / d b_i = -w_b`, `d e_b / d b_j = +w_b` and add
+    /// `w_b^2` terms directly (the same sums as the general path without its zero terms).
+    fn accumulate(&self, st: &State, a: &mut [f64], g: &mut [f64], nf: usize, cost: &mut f64) {
+        let (r, js) = self.raw_residual(st, true);
+        let js = js.expect("imu_residual returns the Jacobians when asked");
+        let o = 15 * self.frame;
+        let Some((w9, wb)) = &self.split else {
+            let (mut e, mut j) = (r, stack_imu_jacobian::<15, 30>(&js));
+            mul_upper_in_place(&self.sqrt_info, &mut e);
+            mul_upper_in_place(&self.sqrt_info, &mut j);
+            *cost += e.norm_squared();
+            add_normal_equations(&j, &e, a, g, nf, o);
+            return;
+        };
+        let mut e9 = r.fixed_rows::<9>(0).into_owned();
+        let mut j9 = stack_imu_jacobian::<9, 24>(&js);
+        mul_upper_in_place(w9, &mut e9);
+        mul_upper_in_place(w9, &mut j9);
+        let eb: [f64; 6] = std::array::from_fn(|q| wb[q] * r[9 + q]);
+        *cost += e9.norm_squared() + eb.iter().map(|v| v * v).sum::<f64>();
+        add_normal_equations(&j9, &e9, a, g, nf, o);
+        // bias rows: columns 9.. (b_i) and 24.. (b_j)
+        for q in 0..6 {
+            let w2 = wb[q] * wb[q];
+            let (ci, cj) = (o + 9 + q, o + 24 + q);
+            a[ci * nf + ci] += w2;
+            a[cj * nf + cj] += w2;
+            a[ci * nf + cj] -= w2;
+            g[ci] -= wb[q] * eb[q];
+            g[cj] += wb[q] * eb[q];
         }
     }
 }
@@ -320,6 +380,67 @@ fn sym_lower_quad(m: &[f64], nf: usize, col_end: &[usize], x: &[f64]) -> f64 {
     q
 }
 
+/// Where the blocks of [`imu_residual`]'s Jacobian go in an IMU factor's 30 columns
+/// `[pose_i, v_i, b_i, pose_j, v_j, b_j]` (the tangent layout `[dR, dp, v, b]` of two
+/// consecutive frames): (first column, width). The velocity blocks are 15x6 with their 3
+/// columns first.
+const IMU_BLOCKS: [(usize, usize); 6] = [(0, 6), (6, 3), (9, 6), (15, 6), (21, 3), (24, 6)];
+
+/// The first `R` rows of the IMU Jacobian blocks `js`, placed at [`IMU_BLOCKS`] in an `R x C`
+/// matrix; a block that does not fit in `C` columns is left out (`C = 24` drops `b_j`, on which
+/// the 9 preintegration rows do not depend).
+fn stack_imu_jacobian<const R: usize, const C: usize>(js: &[M15x6; 6]) -> SMatrix<f64, R, C> {
+    let mut j = SMatrix::<f64, R, C>::zeros();
+    for (blk, &(c0, w)) in js.iter().zip(&IMU_BLOCKS) {
+        if c0 + w <= C {
+            j.view_mut((0, c0), (R, w))
+                .copy_from(&blk.view((0, 0), (R, w)));
+        }
+    }
+    j
+}
+
+/// `m <- W m` for an upper-triangular `W`, in place (the whitening of a residual or a
+/// Jacobian by a square-root information). Row `r` of `W m` is
+/// `sum_{q >= r} W[r, q] m[q]`, summed in increasing `q` (the dense product's order without its
+/// zero terms): it reads rows `r..` of `m` only, so filling the rows top-down overwrites nothing
+/// still needed.
+fn mul_upper_in_place<const R: usize, const C: usize>(
+    w: &SMatrix<f64, R, R>,
+    m: &mut SMatrix<f64, R, C>,
+) {
+    for c in 0..C {
+        let mut col = m.column_mut(c);
+        for r in 0..R {
+            let mut acc = 0.0;
+            for q in r..R {
+                acc += w[(r, q)] * col[q];
+            }
+            col[r] = acc;
+        }
+    }
+}
+
+/// Adds the lower triangle of `J^T J` (`C x C`, dot products of the columns of `J`) to `a`
+/// (`nf x nf`, column-major) at rows and columns `o..o + C`, and `J^T e` to `g[o..o + C]`.
+fn add_normal_equations<const R: usize, const C: usize>(
+    j: &SMatrix<f64, R, C>,
+    e: &SMatrix<f64, R, 1>,
+    a: &mut [f64],
+    g: &mut [f64],
+    nf: usize,
+    o: usize,
+) {
+    for c in 0..C {
+        let jc = j.column(c);
+        let col = &mut a[(o + c) * nf + o..(o + c) * nf + o + C];
+        for (r, v) in col.iter_mut().enumerate().skip(c) {
+            *v += j.column(r).dot(&jc);
+        }
+        g[o + c] += jc.dot(e);
+    }
+}
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -455,109 +576,6 @@ impl<C: Camera> FastProblem<'_, C> {
         }
     }
 
-    fn imu_eval(
-        &self,
-        st: &State,
-        t: &ImuTerm<'_>,
-        jac: bool,
-    ) -> (SMatrix<f64, 15, 1>, Option<SMatrix<f64, 15, 30>>) {
-        let (i, k) = (t.frame, t.frame + 1);
-        let (r, js) = imu_residual(
-            t.pim,
-            [&st.poses[i], &st.poses[k]],
-            [&st.vels[i], &st.vels[k]],
-            [&st.biases[i], &st.biases[k]],
-            jac,
-        );
-        let e = t.sqrt_info * r;
-        let j = js.map(|js| {
-            let mut j = SMatrix::<f64, 15, 30>::zeros();
-            j.fixed_view_mut::<15, 6>(0, 0).copy_from(&js[0]);
-            j.fixed_view_mut::<15, 3>(0, 6)
-                .copy_from(&js[1].fixed_view::<15, 3>(0, 0));
-            j.fixed_view_mut::<15, 6>(0, 9).copy_from(&js[2]);
-            j.fixed_view_mut::<15, 6>(0, 15).copy_from(&js[3]);
-            j.fixed_view_mut::<15, 3>(0, 21)
-                .copy_from(&js[4].fixed_view::<15, 3>(0, 0));
-            j.fixed_view_mut::<15, 6>(0, 24).copy_from(&js[5]);
-            // W J with W upper triangular: row r of W starts at column r
-            let w = &t.sqrt_info;
-            for c in 0..30 {
-                let mut col = j.column_mut(c);
-                for r in 0..15 {
-                    let mut acc = 0.0;
-                    for q in r..15 {
-                        acc += w[(r, q)] * col[q];
-                    }
-                    col[r] = acc;
-                }
-            }
-            j
-        });
-        (e, j)
-    }
-
-    /// One IMU factor with a block-diagonal square-root information `diag(W_9, w_b)`: the 9
-    /// preintegration rows `W_9 J_9` (columns: pose_i, v_i, b_i, pose_j, v_j) are dense, the 6
-    /// bias random-walk rows are `w_b (b_j - b_i)`. Adds `J^T J` (lower) to `a`, `J^T e` to `g`
-    /// and `|e|^2` to `cost` (the same sums as the general path, without its zero terms).
-    #[allow(clippy::too_many_arguments)]
-    fn imu_block_diagonal(
-        &self,
-        st: &State,
-        t: &ImuTerm<'_>,
-        w9: &M9,
-        wb: &[f64; 6],
-        a: &mut [f64],
-        g: &mut [f64],
-        nf: usize,
-        cost: &mut f64,
-    ) {
-        let (i, k) = (t.frame, t.frame + 1);
-        let (r, js) = imu_residual(
-            t.pim,
-            [&st.poses[i], &st.poses[k]],
-            [&st.vels[i], &st.vels[k]],
-            [&st.biases[i], &st.biases[k]],
-            true,
-        );
-        let js = js.expect("jacobian");
-        let mut j9 = M9x24::zeros();
-        j9.fixed_view_mut::<9, 6>(0, 0)
-            .copy_from(&js[0].fixed_view::<9, 6>(0, 0));
-        j9.fixed_view_mut::<9, 3>(0, 6)
-            .copy_from(&js[1].fixed_view::<9, 3>(0, 0));
-        j9.fixed_view_mut::<9, 6>(0, 9)
-            .copy_from(&js[2].fixed_view::<9, 6>(0, 0));
-        j9.fixed_view_mut::<9, 6>(0, 15)
-            .copy_from(&js[3].fixed_view::<9, 6>(0, 0));
-        j9.fixed_view_mut::<9, 3>(0, 21)
-            .copy_from(&js[4].fixed_view::<9, 3>(0, 0));
-        let wj = w9.upper_triangle() * j9;
-        let e9 = w9.upper_triangle() * r.fixed_rows::<9>(0);
-        let eb: [f64; 6] = std::array::from_fn(|q| wb[q] * r[9 + q]);
-        *cost += e9.norm_squared() + eb.iter().map(|v| v * v).sum::<f64>();
-        let o = 15 * t.frame;
-        for c in 0..24 {
-            let jc = wj.column(c);
-            let col = &mut a[(o + c) * nf + o..(o + c) * nf + o + 24];
-            for (rr, v) in col.iter_mut().enumerate().skip(c) {
-                *v += wj.column(rr).dot(&jc);
-            }
-            g[o + c] += jc.dot(&e9);
-        }
-        // bias rows: d e_b / d b_i = -w_b, d e_b / d b_j = +w_b (columns 9.. and 24..)
-        for q in 0..6 {
-            let w2 = wb[q] * wb[q];
-            let (ci, cj) = (o + 9 + q, o + 24 + q);
-            a[ci * nf + ci] += w2;
-            a[cj * nf + cj] += w2;
-            a[ci * nf + cj] -= w2;
-            g[ci] -= wb[q] * eb[q];
-            g[cj] += wb[q] * eb[q];
-        }
-    }
-
     /// Total cost `1/2 sum rho` at `st`; None when not finite. `px_err[k]` receives the pixel
     /// error `|pi(p_C) - z|` of observation `k` (infinite when it cannot be projected).
     fn cost(&self, st: &State, ws: &FastWorkspace, px_err: &mut [f64]) -> Option<f64> {
@@ -571,7 +589,7 @@ impl<C: Camera> FastProblem<'_, C> {
             }
         }
         for t in &self.imu {
-            c += self.imu_eval(st, t, false).0.norm_squared();
+            c += t.whitened_residual(st).norm_squared();
         }
         let prior = self.landmark_prior.as_ref();
         for (li, l) in st.landmarks.iter().enumerate() {
@@ -660,22 +678,7 @@ impl<C: Camera> FastProblem<'_, C> {
         // IMU factors: frames i and i + 1 are contiguous (30 columns)
         for t in &self.imu {
             let o = 15 * t.frame;
-            if let Some((w9, wb)) = &t.split {
-                self.imu_block_diagonal(st, t, w9, wb, &mut ws.a, &mut ws.gf, nf, &mut cost);
-            } else {
-                let (e, j) = self.imu_eval(st, t, true);
-                let j = j.expect("jacobian");
-                cost += e.norm_squared();
-                // lower triangle of J^T J and J^T e, as dot products of the 15-row columns
-                for c in 0..30 {
-                    let jc = j.column(c);
-                    let col = &mut ws.a[(o + c) * nf + o..(o + c) * nf + o + 30];
-                    for (r, v) in col.iter_mut().enumerate().skip(c) {
-                        *v += j.column(r).dot(&jc);
-                    }
-                    ws.gf[o + c] += jc.dot(&e);
-                }
-            }
+            t.accumulate(st, &mut ws.a, &mut ws.gf, nf, &mut cost);
             for e in &mut ws.col_end[o..o + 30] {
                 *e = (*e).max(o + 30);
             }
@@ -1063,6 +1066,106 @@ impl<C: Camera> FastProblem<'_, C> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ImuFactor;
+    use crate::imu::{ImuBias, PreintegrationParams};
+    use ftq_core::camera::AnyCamera;
+    use ftq_core::rng::Rng;
+
+    /// A 0.3 s preintegration with a biased, noisy spin, and a random two-frame state near it.
+    fn imu_fixture(seed: u64) -> (Preintegrated, State) {
+        let mut rng = Rng::new(seed);
+        let mut pim = Preintegrated::new(
+            PreintegrationParams::default(),
+            ImuBias::new(rng.normal3(0.1), rng.normal3(0.01)),
+        );
+        for k in 0..60 {
+            let t = k as f64 * 0.005;
+            let acc = Vector3::new(0.5 * t.sin(), -0.3, 9.81) + rng.normal3(0.3);
+            let gyro = Vector3::new(0.2, -0.4 * t.cos(), 1.5) + rng.normal3(0.2);
+            pim.integrate(&acc, &gyro, 0.005).unwrap();
+        }
+        let st = State {
+            poses: (0..2)
+                .map(|_| SE3::new(ftq_core::so3::exp(&rng.normal3(1.0)), rng.normal3(2.0)))
+                .collect(),
+            vels: (0..2).map(|_| rng.normal3(1.0)).collect(),
+            biases: (0..2)
+                .map(|_| VectorN::<6>::from_fn(|_, _| 0.05 * rng.normal()))
+                .collect(),
+            landmarks: Vec::new(),
+        };
+        (pim, st)
+    }
+
+    #[test]
+    fn upper_triangular_product_matches_dense() {
+        let mut rng = Rng::new(3);
+        let w = SMatrix::<f64, 9, 9>::from_fn(|r, c| if r <= c { rng.normal() } else { 0.0 });
+        let m = SMatrix::<f64, 9, 4>::from_fn(|_, _| rng.normal());
+        let mut x = m;
+        mul_upper_in_place(&w, &mut x);
+        assert!((x - w * m).amax() < 1e-13);
+    }
+
+    /// The stacked, whitened 15x30 IMU Jacobian against central differences of the whitened
+    /// residual through the backend's own retraction (checks the column layout).
+    #[test]
+    fn imu_jacobian_matches_finite_differences() {
+        let (pim, st) = imu_fixture(5);
+        let t = ImuTerm::new(0, &pim, ImuFactor::sqrt_information(&pim).unwrap());
+        let (_, js) = t.raw_residual(&st, true);
+        let mut j = stack_imu_jacobian::<15, 30>(&js.unwrap());
+        mul_upper_in_place(&t.sqrt_info, &mut j);
+        let (eps, mut out) = (1e-6, State::default());
+        let mut worst = 0.0f64;
+        for c in 0..30 {
+            let mut h = vec![0.0; 30];
+            h[c] = eps;
+            FastProblem::<AnyCamera>::retract(&st, &h, &[], &mut out);
+            let plus = t.whitened_residual(&out);
+            h[c] = -eps;
+            FastProblem::<AnyCamera>::retract(&st, &h, &[], &mut out);
+            let minus = t.whitened_residual(&out);
+            let fd = (plus - minus) / (2.0 * eps);
+            let scale = 1.0 + j.column(c).amax();
+            worst = worst.max((fd - j.column(c)).amax() / scale);
+        }
+        assert!(worst < 1e-5, "worst relative column error {worst}");
+    }
+
+    /// The block-diagonal shortcut and the general 15x30 path give the same `A`, `g` and cost.
+    #[test]
+    fn imu_block_diagonal_path_matches_general_path() {
+        for seed in [1, 2] {
+            let (pim, st) = imu_fixture(seed);
+            let split = ImuTerm::new(0, &pim, ImuFactor::sqrt_information(&pim).unwrap());
+            assert!(split.split.is_some());
+            let general = ImuTerm {
+                split: None,
+                ..ImuTerm::new(0, &pim, split.sqrt_info)
+            };
+            let nf = 30;
+            let run = |t: &ImuTerm<'_>| {
+                let (mut a, mut g, mut cost) = (vec![0.0; nf * nf], vec![0.0; nf], 0.0);
+                t.accumulate(&st, &mut a, &mut g, nf, &mut cost);
+                (a, g, cost)
+            };
+            let (a1, g1, c1) = run(&split);
+            let (a2, g2, c2) = run(&general);
+            let amax = a2.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let gmax = g2.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for c in 0..nf {
+                for r in c..nf {
+                    let (x, y) = (a1[c * nf + r], a2[c * nf + r]);
+                    assert!((x - y).abs() <= 1e-12 * amax, "A[{r},{c}]: {x} vs {y}");
+                }
+                assert!((g1[c] - g2[c]).abs() <= 1e-12 * gmax, "g[{c}]");
+            }
+            assert!(c1 > 0.0 && (c1 - c2).abs() <= 1e-12 * c2, "{c1} vs {c2}");
+            let e = general.whitened_residual(&st);
+            assert!((c2 - e.norm_squared()).abs() <= 1e-12 * c2);
+        }
+    }
 
     #[test]
     fn symmetric_lower_quadratic_form_matches_dense() {
