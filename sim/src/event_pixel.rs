@@ -213,30 +213,37 @@ mod avx2 {
     use crate::batch::avx2::{ld, st};
     use std::arch::x86_64::*;
 
-    /// Bit `l` set where lane `l` of the f64 lanes `v[0..8]` is `> t` (`gt`) or `<= t`.
+    /// The eight f64 lanes `v[0..8]` as two vectors.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn mask_pd(v: &[f64; LANES], t: f64, gt: bool) -> i32 {
-        let t = _mm256_set1_pd(t);
+    fn ld_pd(v: &[f64; LANES]) -> (__m256d, __m256d) {
         // SAFETY: eight f64.
-        let (lo, hi) = unsafe {
+        unsafe {
             (
                 _mm256_loadu_pd(v.as_ptr()),
                 _mm256_loadu_pd(v.as_ptr().add(4)),
             )
-        };
-        let (a, b) = if gt {
-            (
-                _mm256_cmp_pd::<_CMP_GT_OQ>(lo, t),
-                _mm256_cmp_pd::<_CMP_GT_OQ>(hi, t),
-            )
-        } else {
-            (
-                _mm256_cmp_pd::<_CMP_LE_OQ>(lo, t),
-                _mm256_cmp_pd::<_CMP_LE_OQ>(hi, t),
-            )
-        };
-        _mm256_movemask_pd(a) | (_mm256_movemask_pd(b) << 4)
+        }
+    }
+
+    /// Bit `l` set where the f64 comparison `P` of lane `l` with `t` holds.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn mask_pd<const P: i32>((lo, hi): (__m256d, __m256d), t: f64) -> i32 {
+        let t = _mm256_set1_pd(t);
+        _mm256_movemask_pd(_mm256_cmp_pd::<P>(lo, t))
+            | (_mm256_movemask_pd(_mm256_cmp_pd::<P>(hi, t)) << 4)
+    }
+
+    /// The f32 lane mask (all ones / zero) of the bits of `m`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes_of(m: i32) -> __m256 {
+        let bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+        _mm256_castsi256_ps(_mm256_cmpeq_epi32(
+            _mm256_and_si256(_mm256_set1_epi32(m), bit),
+            bit,
+        ))
     }
 
     /// AVX2 build of the lane loop of [`super::run_lanes`].
@@ -278,18 +285,40 @@ mod avx2 {
             );
             let r1 = _mm256_sub_ps(r0, _mm256_mul_ps(leak_con, _mm256_set1_ps(iv.dt)));
             let d = _mm256_sub_ps(y1, r1);
-            let cross = _mm256_or_ps(
-                _mm256_cmp_ps::<_CMP_GE_OQ>(d, vcon),
-                _mm256_cmp_ps::<_CMP_GE_OQ>(_mm256_xor_ps(d, sign), vcoff),
-            );
-            let special = (_mm256_movemask_ps(cross)
-                | mask_pd(&refr, iv.ta, true)
-                | mask_pd(&noise, iv.tb, false))
-                & live;
+            let crosses = |d: __m256| {
+                _mm256_movemask_ps(_mm256_or_ps(
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(d, vcon),
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(_mm256_xor_ps(d, sign), vcoff),
+                ))
+            };
+            // The reset state of `Pixel::step`: still in reset at the interval's end (the
+            // reference follows the output), released inside it (the reference restarts at
+            // the interpolated level of the release instant), or free (leaky reference).
+            let rv = ld_pd(&refr);
+            let after_ta = mask_pd::<_CMP_GT_OQ>(rv, iv.ta) & live;
+            let whole = mask_pd::<_CMP_GE_OQ>(rv, iv.tb) & after_ta;
+            let part = after_ta & !whole;
+            let mut special =
+                (crosses(d) & !after_ta) | mask_pd::<_CMP_LE_OQ>(ld_pd(&noise), iv.tb);
+            let mut r_new = r1;
+            if whole != 0 {
+                r_new = _mm256_blendv_ps(r_new, y1, lanes_of(whole));
+            }
+            if part != 0 {
+                // `lerp(refractory_until)` of `Pixel::step`, in the same f64 / f32 steps.
+                let (ta, tb) = (_mm256_set1_pd(iv.ta), _mm256_set1_pd(iv.tb));
+                let span = _mm256_sub_pd(tb, ta);
+                let f = |v: __m256d| _mm256_cvtpd_ps(_mm256_div_pd(_mm256_sub_pd(v, ta), span));
+                let frac = _mm256_set_m128(f(rv.1), f(rv.0));
+                let rel = _mm256_add_ps(y0, _mm256_mul_ps(_mm256_sub_ps(y1, y0), frac));
+                special |= crosses(_mm256_sub_ps(y1, rel)) & part;
+                r_new = _mm256_blendv_ps(r_new, rel, lanes_of(part));
+            }
+            special &= live;
             if special == 0 {
                 st(&mut x, x1);
                 st(&mut y, y1);
-                st(&mut yr, r1);
+                st(&mut yr, r_new);
                 continue;
             }
             let (mut ox, mut oy, mut or) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
@@ -298,7 +327,7 @@ mod avx2 {
             st(&mut or, r0);
             st(&mut x, x1);
             st(&mut y, y1);
-            st(&mut yr, r1);
+            st(&mut yr, r_new);
             let mut m = special;
             while m != 0 {
                 let l = m.trailing_zeros() as usize;
