@@ -45,3 +45,28 @@ fn bad_scenarios_are_reported() {
     let e = scenarios::load(p.to_str().unwrap()).unwrap_err();
     assert!(format!("{e:#}").contains("wind"), "{e:#}");
 }
+
+/// A recorded log carries the range sensor's mount (`body -> range` on /tf_static), so a replay
+/// gives the estimator the same lever arm the simulator used.
+#[test]
+#[allow(non_snake_case)]
+fn recorded_logs_carry_the_range_mount() {
+    let sc = scenarios::with_overrides(
+        scenarios::hover(1.0),
+        Some(CameraChoice::None),
+        None,
+        Some(1),
+    )
+    .unwrap();
+    let p_SinB = sc.sensors.range.p_SinB;
+    let dir = std::env::temp_dir().join(format!("ftq-record-mount-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("hover.mcap");
+    let mut o = FlightOptions::new(sc);
+    o.estimator = EstimatorMode::Truth;
+    o.log_path = Some(path.clone());
+    fly(&o).unwrap();
+    let log = ftq_data::read_mcap(&path, &Default::default()).unwrap();
+    assert_eq!(log.streams.range_mount, Some(p_SinB.into()));
+    assert!(!log.streams.range.is_empty());
+}

@@ -196,6 +196,11 @@ pub struct Streams {
     pub camera: Option<CameraInfo>,
     /// Event-camera calibration, when the recording has events.
     pub event_camera: Option<CameraInfo>,
+    /// Range-sensor position in the body (c.g.) frame, `p_SinB`, when the recording knows it
+    /// (ftq logs: the `body -> range` transform on `/tf_static`). The sensor measures along
+    /// `-z_B`. `None` for datasets without a range sensor or without its mount.
+    #[serde(default)]
+    pub range_mount: Option<Vector3<f64>>,
 }
 
 /// A problem found by [`Streams::validate`].

@@ -22,6 +22,8 @@ pub enum LogError {
     NotMcap(Vec<u8>),
     #[error("log already finished")]
     Finished,
+    #[error("{what} is not finite")]
+    NonFinite { what: &'static str },
 }
 
 /// Errors of the dataset and trajectory-file readers.

@@ -65,6 +65,9 @@ pub fn write_streams_to<W: std::io::Write>(
     if let Some(c) = &s.event_camera {
         w.set_event_camera(t0, c)?;
     }
+    if let Some(p) = &s.range_mount {
+        w.set_range_mount(t0, p)?;
+    }
     for m in merged(s) {
         w.write(&m)?;
     }

@@ -771,6 +771,11 @@ pub fn read_mcap_bytes(bytes: &[u8], opts: &ReadOptions) -> Result<McapLog, LogE
             s.camera = Some(info);
         }
     }
+    s.range_mount = tfs
+        .iter()
+        .rev()
+        .find(|tf| tf.child == topics::FRAME_RANGE && tf.parent == topics::FRAME_BODY)
+        .map(|tf| tf.translation);
     sort_by_time(&mut s.imu, |m| m.t_ns);
     sort_by_time(&mut s.range, |m| m.t_ns);
     sort_by_time(&mut s.images, |m| m.t_ns);

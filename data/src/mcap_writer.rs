@@ -33,6 +33,7 @@ use crate::topics;
 use ftq_core::msg::{CameraInfo, EventPacket, Image, SensorMsg};
 use ftq_core::time::Nanos;
 use mcap::records::op;
+use nalgebra::{UnitQuaternion, Vector3};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -468,13 +469,37 @@ impl<W: Write> LogWriter<W> {
             ros2::write_camera_info(w, t, c, frame);
             Ok(())
         })?;
-        self.static_tfs.retain(|tf| tf.child != frame);
+        self.static_transform(t, frame, c.p_CinB, c.q_BC)
+    }
+
+    /// Record the range sensor's mount, `p_SinB` in the body (c.g.) frame, as the static
+    /// transform `body -> range` (identity rotation: the sensor measures along `-z_B`).
+    #[allow(non_snake_case)]
+    pub fn set_range_mount(&mut self, t: Nanos, p_SinB: &Vector3<f64>) -> Result<(), LogError> {
+        if !p_SinB.iter().all(|x| x.is_finite()) {
+            return Err(LogError::NonFinite {
+                what: "range mount p_SinB",
+            });
+        }
+        self.static_transform(t, topics::FRAME_RANGE, *p_SinB, UnitQuaternion::identity())
+    }
+
+    /// Add or replace the static transform `body -> child` and re-publish the whole set on
+    /// `/tf_static` (latched semantics: the last message holds every static frame).
+    fn static_transform(
+        &mut self,
+        t: Nanos,
+        child: &str,
+        translation: Vector3<f64>,
+        rotation: UnitQuaternion<f64>,
+    ) -> Result<(), LogError> {
+        self.static_tfs.retain(|tf| tf.child != child);
         self.static_tfs.push(Tf {
             t_ns: t,
             parent: topics::FRAME_BODY.into(),
-            child: frame.into(),
-            translation: c.p_CinB,
-            rotation: c.q_BC,
+            child: child.into(),
+            translation,
+            rotation,
         });
         let tfs = std::mem::take(&mut self.static_tfs);
         let r = self.message(Ch::TfStatic, t, |w| {

@@ -188,6 +188,8 @@ pub fn streams(spec: &SynthSpec) -> Streams {
             height: 260,
             ..camera(346, 260)
         }),
+        // The synthetic ranges are the c.g. height (level flight): the sensor is at the c.g.
+        range_mount: Some(Vector3::zeros()),
         ..Default::default()
     };
     for m in messages(spec) {

@@ -29,6 +29,7 @@ fn assert_same(a: &Streams, b: &Streams) {
     assert_eq!(a.failures, b.failures);
     assert_eq!(a.camera, b.camera);
     assert_eq!(a.event_camera, b.event_camera);
+    assert_eq!(a.range_mount, b.range_mount);
     assert_eq!(a.range.len(), b.range.len());
     for (x, y) in a.range.iter().zip(&b.range) {
         assert_eq!(x.t_ns, y.t_ns);
@@ -70,6 +71,38 @@ fn round_trip_all_streams_all_compressions() {
         log.streams.validate().unwrap();
         assert_same(&s, &log.streams);
     }
+}
+
+#[test]
+#[allow(non_snake_case)]
+fn range_mount_round_trips_beside_the_camera_transforms() {
+    let mut s = synth::streams(&SynthSpec {
+        duration_s: 0.2,
+        ..Default::default()
+    });
+    let p_SinB = nalgebra::Vector3::new(0.01, -0.02, -0.03);
+    s.range_mount = Some(p_SinB);
+    let log = read_mcap_bytes(
+        &write_mem(&s, LogOptions::default()),
+        &ReadOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(log.streams.range_mount, Some(p_SinB));
+    // The camera extrinsics come from the same /tf_static set and must survive beside it.
+    assert_eq!(log.streams.camera, s.camera);
+    assert_eq!(log.streams.event_camera, s.event_camera);
+    s.range_mount = None;
+    let log = read_mcap_bytes(
+        &write_mem(&s, LogOptions::default()),
+        &ReadOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(log.streams.range_mount, None);
+    let mut w = LogWriter::new(Cursor::new(Vec::new()), LogOptions::default()).unwrap();
+    let err = w
+        .set_range_mount(0, &nalgebra::Vector3::new(0.0, f64::NAN, 0.0))
+        .unwrap_err();
+    assert!(err.to_string().contains("range mount"), "{err}");
 }
 
 #[test]

@@ -65,6 +65,13 @@ fn dump(s: &Streams) -> Value {
         .entry(topics::TF_STATIC)
         .or_default()
         .push(json!({"t": t0, "transforms": [tf(cam, "cam0"), tf(ecam, "event_cam0")]}));
+    if let Some(p) = &s.range_mount {
+        topics
+            .entry(topics::TF_STATIC)
+            .or_default()
+            .push(json!({"t": t0, "transforms": [
+            tf(cam, "cam0"), tf(ecam, "event_cam0"), json!(["body", "range", p.x, p.y, p.z])]}));
+    }
     for m in merged(s) {
         let t = m.t_ns();
         match &m {

@@ -207,6 +207,7 @@ pub fn fly(opts: &FlightOptions) -> Result<(FlightSummary, FlightRecord)> {
             if let Some(c) = sim.event_camera_info() {
                 w.set_event_camera(0, &c)?;
             }
+            w.set_range_mount(0, &opts.scenario.sensors.range.p_SinB.into())?;
             Some(w)
         }
         None => None,

@@ -244,6 +244,11 @@ impl Experiment for AblateRange {
         }
         let log = self.dataset(dir, &c.camera, c.seed)?;
         let streams = load_log(&log)?;
+        // The range sensor's mount: from the log (`body -> range` on /tf_static); logs recorded
+        // before the mount was logged fall back to the scenario the datasets are recorded from.
+        cfg.height.p_rinb = streams
+            .range_mount
+            .map_or(scenarios::square().sensors.range.p_SinB, Into::into);
         cfg.vio.frontend = if c.camera == "events" {
             ftq_estimator::FrontendKind::Events
         } else {
