@@ -91,18 +91,26 @@ impl CellFilter {
     }
 }
 
-/// Has cell `k` of `dir` a stored result without error?
-/// Whether cell `k` is stored, finished without error, and is the same cell (`cell`): a stored
-/// result of a different cell list (say another `--seeds`) does not count.
-fn cell_done(dir: &Path, k: usize, cell: &Value) -> bool {
-    read_cell(&cell_path(dir, k))
-        .is_some_and(|r| r.cell == *cell && r.row.is_some() && r.error.is_none())
-}
-
 fn read_cell(path: &Path) -> Option<CellResult<Value, Value>> {
     std::fs::read_to_string(path)
         .ok()
         .and_then(|t| serde_json::from_str::<CellResult<Value, Value>>(&t).ok())
+}
+
+/// Whether a stored result is `cell`'s and finished without error.
+fn finished_as(r: &CellResult<Value, Value>, cell: &Value) -> bool {
+    r.cell == *cell && r.row.is_some() && r.error.is_none()
+}
+
+/// The stored results of a sweep directory after [`reconcile_stored`].
+#[derive(Debug, Default)]
+struct Reconciled {
+    /// Results re-stored under their cell's current index.
+    reindexed: usize,
+    /// Files moved to `cells/stale/`.
+    stale: usize,
+    /// `done[k]`: cell k has a finished result stored at its own index.
+    done: Vec<bool>,
 }
 
 /// Bring the stored results of `dir` in line with the cell list `cells` before a local run.
@@ -110,81 +118,92 @@ fn read_cell(path: &Path) -> Option<CellResult<Value, Value>> {
 /// The cell list depends on the command line (`--seeds`, ...), so the same cell can have another
 /// index than when it was stored. A finished result whose cell is in the list is re-stored under
 /// that cell's index (so `--resume` keeps it); a stored file whose cell is not the list's cell at
-/// its own index is moved to `cells/stale/` (kept, but no longer merged into the report).
-/// Returns (re-indexed, moved to stale).
-fn reconcile_stored(dir: &Path, cells: &[Value]) -> Result<(usize, usize)> {
+/// its own index is moved to `cells/stale/` (kept, but no longer merged into the report). Each
+/// cell file is read once.
+fn reconcile_stored(dir: &Path, cells: &[Value]) -> Result<Reconciled> {
+    let mut out = Reconciled {
+        done: vec![false; cells.len()],
+        ..Default::default()
+    };
     let cells_dir = dir.join("cells");
     let Ok(rd) = std::fs::read_dir(&cells_dir) else {
-        return Ok((0, 0));
+        return Ok(out);
     };
-    let mut stored: Vec<(PathBuf, CellResult<Value, Value>)> = Vec::new();
-    for e in rd.filter_map(|e| e.ok()) {
-        let p = e.path();
-        if p.extension().is_some_and(|x| x == "json")
-            && let Some(r) = read_cell(&p)
-        {
-            stored.push((p, r));
-        }
-    }
+    // Every .json file in cells/, with its parsed result (None: unreadable).
+    let mut stored: Vec<(PathBuf, Option<CellResult<Value, Value>>)> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .map(|p| {
+            let r = read_cell(&p);
+            (p, r)
+        })
+        .collect();
     stored.sort_by(|a, b| a.0.cmp(&b.0));
-    let mut reindexed = 0;
-    let mut adopted = vec![false; cells.len()];
+    let originals = stored.clone();
+    let at_own_index = |p: &Path, r: &CellResult<Value, Value>| {
+        r.index < cells.len() && r.cell == cells[r.index] && p == cell_path(dir, r.index)
+    };
     for (k, cell) in cells.iter().enumerate() {
-        if cell_done(dir, k, cell) {
-            adopted[k] = true;
+        let own = cell_path(dir, k);
+        if stored
+            .iter()
+            .any(|(p, r)| *p == own && r.as_ref().is_some_and(|r| finished_as(r, cell)))
+        {
+            out.done[k] = true;
             continue;
         }
-        if let Some((_, r)) = stored
+        // Search the files as they were read: a file re-stored earlier in this loop may have
+        // held the result this cell needs.
+        let Some(r) = originals
             .iter()
-            .find(|(_, r)| r.cell == *cell && r.row.is_some() && r.error.is_none())
-        {
-            let moved = CellResult {
-                index: k,
-                cell: r.cell.clone(),
-                row: r.row.clone(),
-                error: None,
-            };
-            write_atomic(
-                &cell_path(dir, k),
-                serde_json::to_string_pretty(&moved)?.as_bytes(),
-            )?;
-            adopted[k] = true;
-            reindexed += 1;
+            .filter_map(|(_, r)| r.as_ref())
+            .find(|r| finished_as(r, cell))
+        else {
+            continue;
+        };
+        let moved = CellResult {
+            index: k,
+            cell: r.cell.clone(),
+            row: r.row.clone(),
+            error: None,
+        };
+        write_atomic(&own, serde_json::to_string_pretty(&moved)?.as_bytes())?;
+        match stored.iter_mut().find(|(p, _)| *p == own) {
+            Some(slot) => slot.1 = Some(moved),
+            None => stored.push((own, Some(moved))),
         }
+        out.done[k] = true;
+        out.reindexed += 1;
     }
     // Every file that is now not the list's cell at its own index is stale.
-    let mut stale = 0;
-    let rd = std::fs::read_dir(&cells_dir)
-        .with_context(|| format!("reading {}", cells_dir.display()))?;
-    for e in rd.filter_map(|e| e.ok()) {
-        let p = e.path();
-        if p.extension().is_none_or(|x| x != "json") {
+    for (p, r) in &stored {
+        if r.as_ref().is_some_and(|r| at_own_index(p, r)) {
             continue;
         }
-        let keep = read_cell(&p).is_some_and(|r| {
-            r.index < cells.len() && r.cell == cells[r.index] && p == cell_path(dir, r.index)
-        });
-        if !keep {
-            let stale_dir = cells_dir.join("stale");
-            std::fs::create_dir_all(&stale_dir)
-                .with_context(|| format!("creating {}", stale_dir.display()))?;
-            let name = p.file_name().expect("a file in cells/");
-            let mut to = stale_dir.join(name);
-            let mut n = 1;
-            while to.exists() {
-                to = stale_dir.join(format!("{}.{n}", name.to_string_lossy()));
-                n += 1;
-            }
-            std::fs::rename(&p, &to)
-                .with_context(|| format!("moving {} to {}", p.display(), to.display()))?;
-            stale += 1;
+        let stale_dir = cells_dir.join("stale");
+        std::fs::create_dir_all(&stale_dir)
+            .with_context(|| format!("creating {}", stale_dir.display()))?;
+        let name = p.file_name().expect("a file in cells/");
+        let mut to = stale_dir.join(name);
+        let mut n = 1;
+        while to.exists() {
+            to = stale_dir.join(format!("{}.{n}", name.to_string_lossy()));
+            n += 1;
         }
+        std::fs::rename(p, &to)
+            .with_context(|| format!("moving {} to {}", p.display(), to.display()))?;
+        out.stale += 1;
     }
-    Ok((reindexed, stale))
+    Ok(out)
 }
 
-/// The indices of the cells the command line asks to run.
-fn selected_cells<C: Serialize>(cells: &[C], args: &SweepArgs, dir: &Path) -> Result<Vec<usize>> {
+/// The indices of the cells the command line asks to run; `done[k]` says cell k is already
+/// finished (skipped with `--resume`).
+fn selected_cells<C: Serialize>(
+    cells: &[C],
+    args: &SweepArgs,
+    done: &[bool],
+) -> Result<Vec<usize>> {
     let filters: Vec<CellFilter> = args
         .only
         .iter()
@@ -197,7 +216,7 @@ fn selected_cells<C: Serialize>(cells: &[C], args: &SweepArgs, dir: &Path) -> Re
         for f in &filters {
             keep &= f.matches(&v)?;
         }
-        if keep && !(args.resume && cell_done(dir, k, &v)) {
+        if keep && !(args.resume && done.get(k).copied().unwrap_or(false)) {
             out.push(k);
         }
     }
@@ -352,7 +371,8 @@ pub fn run_sweep<E: Experiment>(exp: &E, args: &SweepArgs) -> Result<PathBuf> {
         .iter()
         .map(serde_json::to_value)
         .collect::<Result<_, _>>()?;
-    let (reindexed, stale) = reconcile_stored(&dir, &cell_values)?;
+    let stored = reconcile_stored(&dir, &cell_values)?;
+    let (reindexed, stale) = (stored.reindexed, stored.stale);
     if (reindexed > 0 || stale > 0) && !args.quiet {
         eprintln!(
             "{}: {reindexed} stored cell(s) re-indexed to the current cell list, {stale} stale \
@@ -365,7 +385,7 @@ pub fn run_sweep<E: Experiment>(exp: &E, args: &SweepArgs) -> Result<PathBuf> {
         .num_threads(args.jobs.unwrap_or(0))
         .build()
         .context("building the worker pool")?;
-    let todo = selected_cells(&cells, args, &dir)?;
+    let todo = selected_cells(&cells, args, &stored.done)?;
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
@@ -658,7 +678,14 @@ mod tests {
         .unwrap();
         let mut a = args(&dir);
         a.resume = true;
-        let todo = selected_cells(&Squares.cells(), &a, &dir).unwrap();
+        let values: Vec<Value> = Squares
+            .cells()
+            .iter()
+            .map(|c| serde_json::to_value(c).unwrap())
+            .collect();
+        let stored = reconcile_stored(&dir, &values).unwrap();
+        assert_eq!((stored.reindexed, stored.stale), (0, 0));
+        let todo = selected_cells(&Squares.cells(), &a, &stored.done).unwrap();
         assert_eq!(todo, vec![4], "only the failed cell is run again");
         run_sweep(&Squares, &a).unwrap();
         let sum = std::fs::read_to_string(dir.join("sum.txt")).unwrap();
