@@ -39,6 +39,21 @@
 //! ([`range_offset_in_imu`]; [`VioPipeline::smoother_config`] shows it). The lever arm comes
 //! from the vehicle only: `vio.smoother.range_factor.offset_in_body` must be left unset.
 //!
+//! # Event frames and the fused velocity
+//!
+//! The event front-end keeps the newest `events_per_frame` events, whatever their age, and
+//! warps them to the frame time with the gyro rate and, when it is given a velocity, the
+//! translation flow `v (t - t_e) / Z`. With a velocity error `dv` the features of a window of
+//! mean event age `tau` appear shifted by `dv tau / Z`; when `dv` changes, the back-end sees
+//! the shift move and takes it for motion of the camera, which the fusion turns into more
+//! velocity error: a loop with time constant ~`tau`. While the vehicle is slow (on the ground,
+//! hovering before the failure) events are sparse and `tau` is long (15 000 events span
+//! ~0.3 s at ~1000 events per 20 ms); the smoother back-end, which has no map to anchor it,
+//! then drifted at up to 1.4 m/s (closed-loop square log, events: ATE 0.55 m, scale error
+//! 16 %). When the vehicle moves fast, events are dense (15 000 in ~1.3 ms while spinning) and
+//! the translation blur that compensation would remove is below 0.1 px. So by default
+//! (`event_velocity_compensation = false`) the front-end compensates rotation only.
+//!
 //! A frame with fewer than `min_inliers` supported observations gives no pose; after
 //! `max_failed_frames` such frames the pipeline reports [`VioOutput::Lost`], drops its landmarks
 //! and front-end tracks, and re-initializes from the fused prior (so the world frame continues).
@@ -113,6 +128,13 @@ pub struct VioConfig {
     pub event_frame_rate_hz: f64,
     /// Events per event frame (paper: 15000 bright, 6000 dark).
     pub events_per_frame: usize,
+    /// Give the event front-end the fused body velocity for the translation part of the
+    /// motion compensation of event frames. Default false: the compensation is then rotation
+    /// only (module docs, "Event frames and the fused velocity"): a velocity error `dv`
+    /// shifts the features of a window of mean event age `tau` by `dv tau / Z`, which the
+    /// back-end reads as motion and feeds back into the fused velocity, an unstable loop when
+    /// events are sparse (hovering or on the ground: 15000 events span 0.3 s).
+    pub event_velocity_compensation: bool,
     /// Range readings older than this are not used for triangulation (s).
     pub max_range_age_s: f64,
     /// Use the range for triangulation (the range factor of the paper's back-end).
@@ -151,6 +173,7 @@ impl Default for VioConfig {
             max_landmarks: 400,
             event_frame_rate_hz: 50.0,
             events_per_frame: 15000,
+            event_velocity_compensation: false,
             max_range_age_s: 0.1,
             use_range: true,
             default_depth_m: 2.0,
@@ -629,6 +652,14 @@ impl VioPipeline {
         self.initialized = false;
     }
 
+    /// The body velocity (body axes) handed to the front-end for event motion compensation:
+    /// the fused estimate's when `event_velocity_compensation` is on, none otherwise.
+    pub fn frontend_velocity(&self, prior: &StateEstimate) -> Option<Vector3<f64>> {
+        self.cfg
+            .event_velocity_compensation
+            .then(|| prior.q_WB.inverse_transform_vector(&prior.v_BinW))
+    }
+
     fn range_at(&self, t_ns: Nanos) -> Option<f64> {
         if !self.cfg.use_range {
             return None;
@@ -649,14 +680,13 @@ impl VioPipeline {
         mut lap: Lap,
     ) -> VioOutput {
         let range = self.range_at(t_ns);
-        let v_b = prior.q_WB.inverse_transform_vector(&prior.v_BinW);
         let input = FrontendInput {
             t_ns,
             image,
             events,
             imu: &self.imu,
             range_m: range,
-            velocity_B: Some(v_b),
+            velocity_B: self.frontend_velocity(prior),
         };
         let res = self.frontend.get().process(input);
         self.imu.clear();
@@ -1149,6 +1179,36 @@ mod tests {
         bad.smoother.range_factor.offset_in_body = [0.0, 0.0, 0.1];
         let e = VioPipeline::new(bad, &info, d_ba, p_rinb).err().unwrap();
         assert!(e.contains("offset_in_body"), "{e}");
+    }
+
+    /// The event front-end gets no velocity by default (rotation-only compensation, module
+    /// docs); with `event_velocity_compensation` it gets the fused velocity in body axes.
+    #[test]
+    fn event_front_end_velocity_only_when_asked() {
+        let info = ftq_core::camera::reference_event_camera();
+        let d_ba = Vector3::from(ftq_core::vehicle::VehicleParams::default().d_ba);
+        let q = UnitQuaternion::from_euler_angles(0.1, -0.2, 1.2);
+        let prior = StateEstimate {
+            t_ns: 0,
+            p_BinW: Vector3::new(0.0, 0.0, 2.0),
+            q_WB: q,
+            v_BinW: Vector3::new(0.4, -0.3, 0.1),
+            omega_B: Vector3::zeros(),
+        };
+        let cfg = VioConfig {
+            frontend: FrontendKind::Events,
+            ..VioConfig::default()
+        };
+        assert!(!cfg.event_velocity_compensation);
+        let vio = VioPipeline::new(cfg.clone(), &info, d_ba, Vector3::zeros()).unwrap();
+        assert_eq!(vio.frontend_velocity(&prior), None);
+        let on = VioConfig {
+            event_velocity_compensation: true,
+            ..cfg
+        };
+        let vio = VioPipeline::new(on, &info, d_ba, Vector3::zeros()).unwrap();
+        let v_b = vio.frontend_velocity(&prior).unwrap();
+        assert!((q * v_b - prior.v_BinW).norm() < 1e-12, "{v_b:?}");
     }
 
     #[test]
