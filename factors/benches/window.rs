@@ -38,16 +38,6 @@ fn config(range: bool, schur: bool) -> SmootherConfig {
     c
 }
 
-fn input(f: &SyntheticFrame) -> FrameInput<'_> {
-    FrameInput {
-        t_ns: f.t_ns,
-        imu: &f.imu,
-        observations: &f.observations,
-        range_m: f.range_m,
-        roll_pitch: f.roll_pitch,
-    }
-}
-
 /// Run the smoother until its window is full, stopping before a keyframe-sized update.
 fn setup(cfg: SmootherConfig) -> Setup {
     let info = reference_frame_camera();
@@ -70,7 +60,7 @@ fn setup(cfg: SmootherConfig) -> Setup {
     let mut init = ground_plane_initializer(camera, ext);
     let n = run.frames.len() - 1;
     for f in &run.frames[..n] {
-        sm.add_frame(&input(f), &mut init).unwrap();
+        sm.add_frame(&f.input(), &mut init).unwrap();
     }
     Setup {
         smoother: sm,
@@ -85,7 +75,7 @@ fn bench_update(bencher: divan::Bencher, range: bool, schur: bool) {
     bencher
         .with_inputs(|| base.clone())
         .bench_local_values(|mut sm| {
-            sm.add_frame(&input(&s.next), &mut s.init).unwrap();
+            sm.add_frame(&s.next.input(), &mut s.init).unwrap();
             sm
         });
 }
@@ -129,7 +119,7 @@ fn breakdown(range: bool) {
     let c1 = cpu_ns();
     for _ in 0..reps {
         let mut sm = s.smoother.clone();
-        std::hint::black_box(sm.add_frame(&input(&s.next), &mut s.init).unwrap());
+        std::hint::black_box(sm.add_frame(&s.next.input(), &mut s.init).unwrap());
     }
     let c2 = cpu_ns();
     if let (Some(c0), Some(c1), Some(c2)) = (c0, c1, c2) {
@@ -139,7 +129,7 @@ fn breakdown(range: bool) {
     for _ in 0..reps {
         let mut sm = s.smoother.clone();
         let t0 = Instant::now();
-        let est = sm.add_frame(&input(&s.next), &mut s.init).unwrap();
+        let est = sm.add_frame(&s.next.input(), &mut s.init).unwrap();
         t[0] += t0.elapsed();
         let f = est.fast_summary.clone().expect("fast backend");
         for (k, d) in [

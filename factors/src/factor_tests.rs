@@ -60,6 +60,16 @@ fn imu_setup(
     (seg, values, xs, vs, bs)
 }
 
+/// The IMU factor between the two frames of [`imu_setup`]'s keys.
+fn imu_factor(
+    xs: [Key<SE3>; 2],
+    vs: [Key<VectorN<3>>; 2],
+    bs: [Key<VectorN<6>>; 2],
+    pim: &Preintegrated,
+) -> ImuFactor {
+    ImuFactor::new(xs[0], vs[0], bs[0], xs[1], vs[1], bs[1], Arc::new(pim.clone()))
+}
+
 #[test]
 fn imu_factor_jacobians() {
     for (scheme, seed) in [
@@ -68,15 +78,7 @@ fn imu_factor_jacobians() {
         (Scheme::Tangent, 3),
     ] {
         let (seg, values, xs, vs, bs) = imu_setup(scheme, seed);
-        let f = ImuFactor::new(
-            xs[0],
-            vs[0],
-            bs[0],
-            xs[1],
-            vs[1],
-            bs[1],
-            Arc::new(seg.preintegrated().clone()),
-        );
+        let f = imu_factor(xs, vs, bs, seg.preintegrated());
         check_factor_jacobians(&f, &values, 1e-6, 1e-5)
             .unwrap_or_else(|e| panic!("{scheme:?}: {e}"));
         assert!(ImuFactor::noise_model(f.preintegrated()).is_ok());
@@ -101,15 +103,7 @@ fn imu_factor_is_zero_at_the_predicted_state() {
     values.insert(xs[1], SE3::new(s.R_WB, s.p_BinW));
     values.insert(vs[1], s.v_BinW);
     values.insert(bs[1], bi);
-    let f = ImuFactor::new(
-        xs[0],
-        vs[0],
-        bs[0],
-        xs[1],
-        vs[1],
-        bs[1],
-        Arc::new(pim.clone()),
-    );
+    let f = imu_factor(xs, vs, bs, pim);
     assert!(f.residual(&values).norm() < 1e-9, "{}", f.residual(&values));
 }
 

@@ -23,6 +23,7 @@ use ftq_core::time::Nanos;
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 
 use crate::imu::{ImuBias, ImuNoise, NavState, gravity};
+use crate::smoother::FrameInput;
 
 /// Parameters of the scenario.
 #[derive(Debug, Clone, Copy)]
@@ -77,7 +78,7 @@ impl Default for SpinScenario {
     }
 }
 
-/// One frame of the scenario, ready for [`crate::smoother::FrameInput`].
+/// One frame of the scenario, ready for [`FrameInput`] ([`SyntheticFrame::input`]).
 #[derive(Debug, Clone)]
 pub struct SyntheticFrame {
     pub t_ns: Nanos,
@@ -88,6 +89,19 @@ pub struct SyntheticFrame {
     pub roll_pitch: Option<(f64, f64)>,
     /// True state at the frame time.
     pub truth: NavState,
+}
+
+impl SyntheticFrame {
+    /// The frame as the smoother's input (borrowing its samples and observations).
+    pub fn input(&self) -> FrameInput<'_> {
+        FrameInput {
+            t_ns: self.t_ns,
+            imu: &self.imu,
+            observations: &self.observations,
+            range_m: self.range_m,
+            roll_pitch: self.roll_pitch,
+        }
+    }
 }
 
 /// The generated data.

@@ -28,18 +28,7 @@ fn run(run: &SyntheticRun, config: SmootherConfig) -> RunStats {
     let (mut kfs, mut iters) = (0, 0usize);
     let p0 = first.truth.p_BinW;
     for f in &run.frames {
-        let est = sm
-            .add_frame(
-                &FrameInput {
-                    t_ns: f.t_ns,
-                    imu: &f.imu,
-                    observations: &f.observations,
-                    range_m: f.range_m,
-                    roll_pitch: f.roll_pitch,
-                },
-                &mut init,
-            )
-            .unwrap();
+        let est = sm.add_frame(&f.input(), &mut init).unwrap();
         let e = (est.state.p_BinW - f.truth.p_BinW).norm();
         se += e * e;
         max = max.max(e);
@@ -142,14 +131,7 @@ fn bad_input_is_an_error() {
     )
     .unwrap();
     let mut init = ground_plane_initializer(camera, ext);
-    let f = &data.frames[0];
-    let input = FrameInput {
-        t_ns: f.t_ns,
-        imu: &f.imu,
-        observations: &f.observations,
-        range_m: f.range_m,
-        roll_pitch: f.roll_pitch,
-    };
+    let input = data.frames[0].input();
     sm.add_frame(&input, &mut init).unwrap();
     assert!(matches!(
         sm.add_frame(&input, &mut init),
@@ -202,13 +184,7 @@ fn compare_backends(cfg: SmootherConfig, duration_s: f64, exact: bool) -> (f64, 
     let (mut worst_x, mut worst_cost) = (0.0f64, 0.0f64);
     let rel = |x: f64, y: f64| (x - y).abs() / (1.0 + y.abs());
     for (k, f) in data.frames.iter().enumerate() {
-        let input = FrameInput {
-            t_ns: f.t_ns,
-            imu: &f.imu,
-            observations: &f.observations,
-            range_m: f.range_m,
-            roll_pitch: f.roll_pitch,
-        };
+        let input = f.input();
         let mut fast = generic.clone();
         fast.set_backend(Backend::Fast);
         let a = fast.add_frame(&input, &mut init).unwrap();

@@ -140,6 +140,27 @@ struct Frame {
 
 /// A factor with its noise model.
 pub(super) type NoisyFactor = (Box<dyn Factor>, NoiseModel);
+
+impl Frame {
+    /// The IMU factor from this frame to `next` (the following frame of the window) over
+    /// [`Frame::to_next`], with its noise model; None without IMU data to the next frame.
+    fn imu_factor_to(&self, next: &Frame) -> Result<Option<NoisyFactor>, SmootherError> {
+        let Some(seg) = &self.to_next else {
+            return Ok(None);
+        };
+        let pim = seg.preintegrated();
+        let factor = ImuFactor::new(
+            kx(self.id),
+            kv(self.id),
+            kb(self.id),
+            kx(next.id),
+            kv(next.id),
+            kb(next.id),
+            Arc::new(pim.clone()),
+        );
+        Ok(Some((Box::new(factor), ImuFactor::noise_model(pim)?)))
+    }
+}
 /// Landmarks, reprojection factors and range factors in a solve.
 type Counts = (usize, usize, usize);
 /// Summaries, counts and the fast backend's pixel errors of a solve.
@@ -596,21 +617,7 @@ impl<C: Camera + 'static> Smoother<C> {
         let f0 = &self.frames[0];
         let f1 = &self.frames[1];
         self.push_state_priors(f0, &mut out);
-        if let Some(seg) = &f0.to_next {
-            let pim = seg.preintegrated();
-            out.push((
-                Box::new(ImuFactor::new(
-                    kx(f0.id),
-                    kv(f0.id),
-                    kb(f0.id),
-                    kx(f1.id),
-                    kv(f1.id),
-                    kb(f1.id),
-                    Arc::new(pim.clone()),
-                )),
-                ImuFactor::noise_model(pim)?,
-            ));
-        }
+        out.extend(f0.imu_factor_to(f1)?);
         Ok(out)
     }
 
@@ -834,21 +841,7 @@ impl<C: Camera + 'static> Smoother<C> {
         } else {
             for w in 0..self.frames.len().saturating_sub(1) {
                 let (a, b) = (&self.frames[w], &self.frames[w + 1]);
-                if let Some(seg) = &a.to_next {
-                    let pim = seg.preintegrated();
-                    frame_factors.push((
-                        Box::new(ImuFactor::new(
-                            kx(a.id),
-                            kv(a.id),
-                            kb(a.id),
-                            kx(b.id),
-                            kv(b.id),
-                            kb(b.id),
-                            Arc::new(pim.clone()),
-                        )),
-                        ImuFactor::noise_model(pim)?,
-                    ));
-                }
+                frame_factors.extend(a.imu_factor_to(b)?);
             }
             let mut graph = FactorGraph::new();
             let mut values = Values::new();
