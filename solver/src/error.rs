@@ -72,3 +72,13 @@ pub enum SolverError {
     #[error("linear solver: {0}")]
     Linear(String),
 }
+
+/// The text of the file at `path` and its display name (for error messages); a read error is
+/// [`SolverError::Io`] naming the file.
+pub(crate) fn read_text_file(path: &std::path::Path) -> Result<(String, String), SolverError> {
+    let name = path.display().to_string();
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok((text, name)),
+        Err(source) => Err(SolverError::Io { file: name, source }),
+    }
+}

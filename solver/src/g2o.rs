@@ -22,7 +22,7 @@ use std::path::Path;
 
 use nalgebra::{DMatrix, Matrix3, Matrix6, Quaternion, UnitQuaternion, Vector3};
 
-use crate::error::SolverError;
+use crate::error::{SolverError, read_text_file};
 use crate::factor::BetweenFactor;
 use crate::graph::FactorGraph;
 use crate::key::Key;
@@ -282,12 +282,7 @@ pub fn parse_g2o(text: &str, file: &str) -> Result<G2oGraph, SolverError> {
 
 /// Read and parse a g2o file.
 pub fn read_g2o(path: impl AsRef<Path>) -> Result<G2oGraph, SolverError> {
-    let path = path.as_ref();
-    let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| SolverError::Io {
-        file: name.clone(),
-        source,
-    })?;
+    let (text, name) = read_text_file(path.as_ref())?;
     parse_g2o(&text, &name)
 }
 

@@ -14,7 +14,7 @@ use std::path::Path;
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::error::SolverError;
+use crate::error::{SolverError, read_text_file};
 use crate::factor::{Factor, Linearization, value};
 use crate::graph::FactorGraph;
 use crate::key::{Key, KeyId};
@@ -185,32 +185,10 @@ impl Model {
                 }
                 f
             }
-            Rational33 => {
-                // (b1 + b2 x + b3 x^2 + b4 x^3) / (1 + b5 x + b6 x^2 + b7 x^3)
-                let p = [1.0, x0, x0 * x0, x0 * x0 * x0];
-                let n = b[0] + b[1] * p[1] + b[2] * p[2] + b[3] * p[3];
-                let d = 1.0 + b[4] * p[1] + b[5] * p[2] + b[6] * p[3];
-                for k in 0..4 {
-                    grad[k] = p[k] / d;
-                }
-                for k in 0..3 {
-                    grad[4 + k] = -n * p[k + 1] / (d * d);
-                }
-                n / d
-            }
-            Kirby2 => {
-                // (b1 + b2 x + b3 x^2) / (1 + b4 x + b5 x^2)
-                let p = [1.0, x0, x0 * x0];
-                let n = b[0] + b[1] * p[1] + b[2] * p[2];
-                let d = 1.0 + b[3] * p[1] + b[4] * p[2];
-                for k in 0..3 {
-                    grad[k] = p[k] / d;
-                }
-                for k in 0..2 {
-                    grad[3 + k] = -n * p[k + 1] / (d * d);
-                }
-                n / d
-            }
+            // (b1 + b2 x + b3 x^2 + b4 x^3) / (1 + b5 x + b6 x^2 + b7 x^3)
+            Rational33 => rational(3, b, x0, grad),
+            // (b1 + b2 x + b3 x^2) / (1 + b4 x + b5 x^2)
+            Kirby2 => rational(2, b, x0, grad),
             Lanczos => {
                 // sum_k b_{2k-1} exp(-b_{2k} x)
                 let mut f = 0.0;
@@ -463,14 +441,30 @@ pub fn parse_nist(text: &str, file: &str) -> Result<NistProblem, SolverError> {
     })
 }
 
+/// The rational model of degree `m` over `m`, `n / d` with
+/// `n = b_1 + b_2 x + ... + b_{m+1} x^m`, `d = 1 + b_{m+2} x + ... + b_{2m+1} x^m` (Hahn1 and
+/// Thurber: `m = 3`; Kirby2: `m = 2`), and its gradient: `d f / d b_{k+1} = x^k / d`
+/// (`k = 0..=m`), `d f / d b_{m+1+k} = -n x^k / d^2` (`k = 1..=m`).
+fn rational(m: usize, b: &[f64], x: f64, grad: &mut [f64]) -> f64 {
+    let (mut n, mut d, mut p) = (b[0], 1.0, 1.0);
+    for k in 1..=m {
+        p *= x;
+        n += b[k] * p;
+        d += b[m + k] * p;
+    }
+    let mut p = 1.0;
+    grad[0] = p / d;
+    for k in 1..=m {
+        p *= x;
+        grad[k] = p / d;
+        grad[m + k] = -n * p / (d * d);
+    }
+    n / d
+}
+
 /// Read and parse a StRD `.dat` file.
 pub fn read_nist(path: impl AsRef<Path>) -> Result<NistProblem, SolverError> {
-    let path = path.as_ref();
-    let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| SolverError::Io {
-        file: name.clone(),
-        source,
-    })?;
+    let (text, name) = read_text_file(path.as_ref())?;
     parse_nist(&text, &name)
 }
 

@@ -64,6 +64,13 @@ mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector};
 
+    /// Every solver kind (landmarks `'l'` eliminated by the Schur complement).
+    const ALL_KINDS: [LinearSolverKind; 3] = [
+        LinearSolverKind::Dense,
+        LinearSolverKind::SparseCholesky,
+        LinearSolverKind::Schur { eliminate: 'l' },
+    ];
+
     /// A random SPD block system with cameras (6-dim) and landmarks (3-dim) where landmarks
     /// only connect to cameras, solved by all three solvers.
     #[test]
@@ -110,11 +117,7 @@ mod tests {
             .lu()
             .solve(&DVector::from_column_slice(&rhs))
             .unwrap();
-        for kind in [
-            LinearSolverKind::Dense,
-            LinearSolverKind::SparseCholesky,
-            LinearSolverKind::Schur { eliminate: 'l' },
-        ] {
+        for kind in ALL_KINDS {
             let mut solver = make_solver(kind, 4);
             solver.analyze(&s).unwrap();
             for _ in 0..2 {
@@ -126,11 +129,7 @@ mod tests {
         }
         // Not positive definite: an error, not a panic.
         let neg: Vec<f64> = shift.iter().map(|_| -1e3).collect();
-        for kind in [
-            LinearSolverKind::Dense,
-            LinearSolverKind::SparseCholesky,
-            LinearSolverKind::Schur { eliminate: 'l' },
-        ] {
+        for kind in ALL_KINDS {
             let mut solver = make_solver(kind, 4);
             solver.analyze(&s).unwrap();
             let mut x = vec![0.0; s.n];
