@@ -7,6 +7,13 @@ use crate::imu::ImuBias;
 use crate::synthetic::{SpinScenario, SyntheticRun, generate};
 use ftq_core::camera::{AnyCamera, Extrinsic, reference_frame_camera};
 
+/// The reference frame camera and its extrinsic.
+fn reference_camera() -> (Arc<AnyCamera>, Extrinsic) {
+    let info = reference_frame_camera();
+    let camera = Arc::new(AnyCamera::from_info(&info).unwrap());
+    (camera, Extrinsic::from_info(&info).unwrap())
+}
+
 struct RunStats {
     rmse: f64,
     max: f64,
@@ -17,9 +24,7 @@ struct RunStats {
 }
 
 fn run(run: &SyntheticRun, config: SmootherConfig) -> RunStats {
-    let info = reference_frame_camera();
-    let camera = Arc::new(AnyCamera::from_info(&info).unwrap());
-    let ext = Extrinsic::from_info(&info).unwrap();
+    let (camera, ext) = reference_camera();
     let first = &run.frames[0];
     let mut sm =
         Smoother::new(config, camera.clone(), ext, first.truth, ImuBias::default()).unwrap();
@@ -49,15 +54,13 @@ fn run(run: &SyntheticRun, config: SmootherConfig) -> RunStats {
 }
 
 fn scenario(duration_s: f64) -> SyntheticRun {
-    let info = reference_frame_camera();
-    let camera = AnyCamera::from_info(&info).unwrap();
-    let ext = Extrinsic::from_info(&info).unwrap();
+    let (camera, ext) = reference_camera();
     generate(
         &SpinScenario {
             duration_s,
             ..Default::default()
         },
-        &camera,
+        camera.as_ref(),
         &ext,
     )
 }
@@ -119,9 +122,7 @@ fn config_round_trip_and_unknown_keys() {
 #[test]
 fn bad_input_is_an_error() {
     let data = scenario(0.1);
-    let info = reference_frame_camera();
-    let camera = Arc::new(AnyCamera::from_info(&info).unwrap());
-    let ext = Extrinsic::from_info(&info).unwrap();
+    let (camera, ext) = reference_camera();
     let mut sm = Smoother::new(
         SmootherConfig::default(),
         camera.clone(),
@@ -153,8 +154,7 @@ fn bad_input_is_an_error() {
     ));
     let mut cfg = SmootherConfig::default();
     cfg.reprojection.sigma_px = 0.0;
-    let info = reference_frame_camera();
-    let camera = Arc::new(AnyCamera::from_info(&info).unwrap());
+    let (camera, _) = reference_camera();
     let e = Smoother::new(cfg, camera, ext, data.frames[0].truth, ImuBias::default())
         .err()
         .unwrap();
@@ -167,9 +167,7 @@ fn bad_input_is_an_error() {
 /// the initial costs, iteration counts and accepted steps must agree.
 fn compare_backends(cfg: SmootherConfig, duration_s: f64, exact: bool) -> (f64, f64) {
     let data = scenario(duration_s);
-    let info = reference_frame_camera();
-    let camera = Arc::new(AnyCamera::from_info(&info).unwrap());
-    let ext = Extrinsic::from_info(&info).unwrap();
+    let (camera, ext) = reference_camera();
     let mut cfg = cfg;
     cfg.solver.backend = Backend::Generic;
     let mut generic = Smoother::new(
