@@ -29,7 +29,8 @@
 //!   factor `theta_d(atan r) / r` is tabulated in `r^2` and interpolated linearly), see
 //!   `Projector`;
 //! - bilinear votes into an `f32` buffer; the statistics take one pass over it (in `f32`
-//!   lanes, summed in `f64` per 256 pixels), then one pass normalises.
+//!   lanes, summed in `f64` per 256 pixels; a hand-written AVX2 kernel, module `avx2`, since
+//!   the compiler kept that loop scalar), then one pass normalises.
 //!
 //! The fast warp agrees with the `f64` reference to about `1e-4` px (test
 //! `fast_warp_matches_exact_warp`, bound `0.01` px, at 20 and 60 rad/s).
@@ -48,6 +49,9 @@ use ftq_core::msg::Event;
 use ftq_core::so3;
 use ftq_core::time::{Nanos, ns_to_s};
 use nalgebra::{Vector2, Vector3};
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 
 /// Camera motion over an event window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -246,10 +250,11 @@ impl EventFrameBuilder {
         let mut start = 0;
         while start < events.len() {
             let t_s = events[start].t_ns;
-            let mut end = start + 1;
-            while end < events.len() && end - start < BLOCK && events[end].t_ns - t_s <= max_span {
-                end += 1;
-            }
+            // The block ends before the first event later than `t_s + max_span` (the times are
+            // ordered: a binary search) or after `BLOCK` events.
+            let lim = (start + BLOCK).min(events.len());
+            let t_max = t_s.saturating_add(max_span);
+            let end = start + 1 + events[start + 1..lim].partition_point(|e| e.t_ns <= t_max);
             let evs = &events[start..end];
             let t_b = t_s + (evs[evs.len() - 1].t_ns - t_s) / 2;
             // R(t) = R_b Exp(omega d) ~ R_b (I + d W + d^2 W^2 / 2), d = t - t_b, |omega d| <= 5e-3;
@@ -268,7 +273,7 @@ impl EventFrameBuilder {
                 blk.ry[k] = ray[1];
                 blk.d[k] = ns_to_s(e.t_ns - t_b) as f32;
                 blk.tr[k] = ns_to_s(e.t_ns - t_ref) as f32;
-                blk.pol[k] = (e.polarity as i32 * 2 - 1) as f32;
+                blk.pol[k] = if e.polarity { 1.0 } else { -1.0 };
             }
             // Rotation, translation and the model-independent part of the projection (all lanes;
             // lanes past `n` hold stale but finite values and are ignored).
@@ -409,30 +414,7 @@ impl EventFrameBuilder {
     #[allow(clippy::manual_clamp)] // max/min map NaN to 0 (clamp would keep it)
     #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
     fn finish_impl(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
-        let (mut s1, mut s2, mut n) = (0.0f64, 0.0f64, 0.0f64);
-        // One pass; per block of 256 pixels, 8 `f32` lanes each of `v`, `v^2` and `v != 0`,
-        // summed into `f64` per block.
-        for block in self.votes.chunks(256) {
-            let (mut a1, mut a2, mut an) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
-            let mut it = block.chunks_exact(8);
-            for l in &mut it {
-                for j in 0..8 {
-                    let v = l[j];
-                    a1[j] += v;
-                    a2[j] += v * v;
-                    an[j] += if v != 0.0 { 1.0 } else { 0.0 };
-                }
-            }
-            for &v in it.remainder() {
-                a1[0] += v;
-                a2[0] += v * v;
-                an[0] += if v != 0.0 { 1.0 } else { 0.0 };
-            }
-            let sum = |a: [f32; 8]| a.iter().map(|&v| v as f64).sum::<f64>();
-            s1 += sum(a1);
-            s2 += sum(a2);
-            n += sum(an);
-        }
+        let (s1, s2, n) = vote_stats(&self.votes);
         let total = self.votes.len() as f64;
         let variance = s2 / total - (s1 / total).powi(2);
         let sigma = if n > 0.0 { (s2 / n).sqrt() as f32 } else { 1.0 };
@@ -468,6 +450,62 @@ const BLOCK: usize = 256;
 const BLOCK_HALF_ANGLE: f64 = 5e-3;
 /// `2^23`: adding it rounds an `f32` in `[0, 2^22)` to an integer held in the low mantissa bits.
 const MAGIC: f32 = 8_388_608.0;
+
+/// Pixels per block of the vote statistics (summed in `f32` lanes, then into `f64`).
+const STATS_BLOCK: usize = 256;
+
+/// `(sum v, sum v^2, #{v != 0})` over the votes: per block of [`STATS_BLOCK`] pixels, 8 `f32`
+/// lanes (pixel `8 i + j` into lane `j`, a block's tail of fewer than 8 into lane 0), the lanes
+/// summed into `f64` in order per block. AVX2 kernel when the CPU has it (identical sums).
+fn vote_stats(votes: &[f32]) -> (f64, f64, f64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked above).
+            return unsafe { avx2::vote_stats(votes) };
+        }
+    }
+    vote_stats_scalar(votes)
+}
+
+/// The scalar reference of [`vote_stats`].
+#[allow(clippy::needless_range_loop)] // index loops over the lanes
+fn vote_stats_scalar(votes: &[f32]) -> (f64, f64, f64) {
+    let (mut s1, mut s2, mut n) = (0.0f64, 0.0f64, 0.0f64);
+    for block in votes.chunks(STATS_BLOCK) {
+        let (mut a1, mut a2, mut an) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
+        let mut it = block.chunks_exact(8);
+        for l in &mut it {
+            for j in 0..8 {
+                let v = l[j];
+                a1[j] += v;
+                a2[j] += v * v;
+                an[j] += if v != 0.0 { 1.0 } else { 0.0 };
+            }
+        }
+        stats_tail(it.remainder(), &mut a1, &mut a2, &mut an);
+        s1 += lane_sum(&a1);
+        s2 += lane_sum(&a2);
+        n += lane_sum(&an);
+    }
+    (s1, s2, n)
+}
+
+/// A block's last (fewer than 8) pixels into lane 0.
+#[inline(always)]
+fn stats_tail(rest: &[f32], a1: &mut [f32; 8], a2: &mut [f32; 8], an: &mut [f32; 8]) {
+    for &v in rest {
+        a1[0] += v;
+        a2[0] += v * v;
+        an[0] += if v != 0.0 { 1.0 } else { 0.0 };
+    }
+}
+
+/// The 8 lanes summed in `f64`, in lane order.
+#[inline(always)]
+fn lane_sum(a: &[f32; 8]) -> f64 {
+    a.iter().map(|&v| v as f64).sum::<f64>()
+}
 
 /// `floor(v)` for `0 <= v < 2^22` without the (scalar, saturating) float-to-int cast.
 #[inline(always)]
@@ -831,6 +869,33 @@ mod tests {
                     info.model
                 );
             }
+        }
+    }
+
+    /// The AVX2 statistics kernel gives the scalar reference's sums bit for bit (sizes with
+    /// and without partial blocks and lane tails; sparse, negative and zero votes).
+    #[test]
+    fn vote_stats_kernels_agree() {
+        let mut rng = ftq_core::rng::Rng::new(5);
+        for len in [0usize, 5, 8, 255, 256, 263, 89960, 90240] {
+            let v: Vec<f32> = (0..len)
+                .map(|_| {
+                    if rng.chance(0.6) {
+                        0.0
+                    } else {
+                        (rng.uniform() * 6.0 - 3.0) as f32
+                    }
+                })
+                .collect();
+            let s = vote_stats_scalar(&v);
+            let f = vote_stats(&v);
+            assert_eq!(
+                (s.0.to_bits(), s.1.to_bits(), s.2.to_bits()),
+                (f.0.to_bits(), f.1.to_bits(), f.2.to_bits()),
+                "len {len}"
+            );
+            let nz = v.iter().filter(|&&x| x != 0.0).count();
+            assert_eq!(s.2, nz as f64);
         }
     }
 
