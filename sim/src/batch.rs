@@ -135,6 +135,17 @@ impl Batch {
     }
 }
 
+impl Batch {
+    /// Lane `i` as [`Batch::set`], but read from the one mip level nearest to `lod` (bilinear,
+    /// no blend of two levels: half the texel reads; see the event camera's docs for what it
+    /// changes).
+    #[inline(always)]
+    pub fn set_nearest(&mut self, tex: &TexView, i: usize, b: &[f32; 3], lod: f32) {
+        let l = fastmath::floor_i(lod + 0.5).max(0) as f32;
+        self.set(tex, i, b, l);
+    }
+}
+
 /// Level of detail of `Texture::lod` for a footprint (m), with the view's constants.
 #[inline(always)]
 fn lod_of(tex: &TexView, footprint_m: f32) -> f32 {
@@ -205,10 +216,10 @@ fn reflect(tex: &TexView, bt: &Batch, pose: &RayPose, out: &mut [f32; LANES]) {
         let a = bilinear(
             d, bt.s0[i], bt.w0[i], bt.wm0[i], bt.hm0[i], bt.off0[i], hx, hy,
         );
-        let c = bilinear(
-            d, bt.s1[i], bt.w1[i], bt.wm1[i], bt.hm1[i], bt.off1[i], hx, hy,
-        );
         let v = if bt.coarse[i] {
+            let c = bilinear(
+                d, bt.s1[i], bt.w1[i], bt.wm1[i], bt.hm1[i], bt.off1[i], hx, hy,
+            );
             a + (c - a) * bt.f[i]
         } else {
             a
@@ -475,6 +486,8 @@ pub(crate) mod avx2 {
         l1: Level,
         f: __m256,
         coarse: __m256,
+        /// Some lane blends two levels (otherwise the second level is not read).
+        any_coarse: bool,
     }
 
     #[inline]
@@ -508,6 +521,7 @@ pub(crate) mod avx2 {
             },
             f: ld(&bt.f),
             coarse: ld(&c),
+            any_coarse: bt.coarse.iter().any(|&c| c),
         }
     }
 
@@ -529,9 +543,13 @@ pub(crate) mod avx2 {
         let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
         let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
         let a = bilinear!(tex.data, &ln.l0, hx, hy);
-        let c = bilinear!(tex.data, &ln.l1, hx, hy);
-        let tri = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f));
-        let v = _mm256_blendv_ps(a, tri, ln.coarse);
+        let v = if ln.any_coarse {
+            let c = bilinear!(tex.data, &ln.l1, hx, hy);
+            let tri = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f));
+            _mm256_blendv_ps(a, tri, ln.coarse)
+        } else {
+            a
+        };
         let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
         let v = _mm256_blendv_ps(v, _mm256_set1_ps(tex.mean), miss);
         if p[2] <= 0.0 {

@@ -63,6 +63,21 @@
 //! start, and the packet's events are sorted by `(t, y, x, polarity)`, so the output is
 //! time-ordered and depends neither on the thread count nor on the evaluation order.
 
+//! # Texture reads: one mip level per pixel and packet
+//!
+//! A pixel reads the ground texture bilinearly at the one mip level nearest to its level of
+//! detail (set per packet from the packet's end pose, [`crate::batch::Batch::set_nearest`]),
+//! unless `trilinear = true`, not the trilinear blend of the two nearest levels the frame
+//! camera uses: half the texel reads (~12 % of the event camera's CPU time). The level is at most half a level finer or
+//! coarser than the footprint. Measured against the trilinear reads (noise-free pixels, 20 rad/s,
+//! 20 ms, `examples/sampling_check.rs`): +0.5 % events at 1 px per sample (377 769 -> 379 738),
+//! +0.6 % at 0.5 px (373 949 -> 376 263), so the sampling convergence (1 px vs 0.5 px) is 0.92 %
+//! (was 1.02 %); the static-scene noise rates of the illuminance table change within their
+//! statistical spread (see the crate README). A pixel whose level of detail crosses a
+//! half-integer between two packets switches level at once, a step of its input; the level of
+//! detail moves with the height and the tilt only (a 0.5 m/s climb at 2 m moves it by ~0.002 per
+//! 5 ms packet), so few pixels switch per packet.
+//!
 //! # Constants (defaults)
 //!
 //! | constant | value | source |
@@ -81,6 +96,7 @@
 //! | `min_sample_rate_hz` | 200 Hz | samples a static scene often enough for the noise and leak clocks |
 //! | `tile_px` | 16 px | tile side of the adaptive schedule (22 x 17 tiles on the 346 x 260 array: fine enough to follow the radial growth of a spin's motion, coarse enough that the corner motions cost little) |
 //! | `max_samples_per_packet` | 4000 | guard against absurd motion |
+//! | `trilinear` | false | one mip level per pixel and packet (see above): +0.5 % events against the trilinear reads, ~12 % less CPU |
 
 use crate::batch::{
     Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, lods, log_samples, lowpass_factors,
@@ -134,6 +150,9 @@ pub struct EventCameraParams {
     pub sampling: Sampling,
     /// Tile side (px) of the adaptive schedule.
     pub tile_px: usize,
+    /// Blend the two nearest mip levels per pixel (trilinear, the frame camera's filter); the
+    /// default reads the nearest level only (half the texel reads; see the module docs).
+    pub trilinear: bool,
 }
 
 pub use crate::render::Sampling;
@@ -158,6 +177,7 @@ impl Default for EventCameraParams {
             max_event_rate_hz: 12e6,
             sampling: Sampling::Adaptive,
             tile_px: 16,
+            trilinear: false,
         }
     }
 }
@@ -355,6 +375,7 @@ impl EventCamera {
         let ntx = w.div_ceil(ts);
         let mut rng = self.drop_rng.fork(7);
         let rate = self.params.shot_noise_rate_hz;
+        let trilinear = self.params.trilinear;
         // Row-major over the array, so the noise phases do not depend on the tiling.
         for y in 0..self.geom.height() {
             for x in 0..w {
@@ -362,9 +383,16 @@ impl EventCamera {
                 let k = (y - tile.y0) * tile.w + (x - tile.x0);
                 let b = &tile.bearings[k];
                 let refl = match ground_hit(b, &rp) {
-                    Some((hx, hy, t, cos)) => tex
-                        .sampler(tex.lod(t * tile.angles[k] / cos.sqrt()))
-                        .sample(hx, hy),
+                    Some((hx, hy, t, cos)) => {
+                        // The level(s) the packets read (`Batch::set` / `set_nearest`).
+                        let lod = tex.lod(t * tile.angles[k] / cos.sqrt());
+                        let lod = if trilinear {
+                            lod
+                        } else {
+                            fastmath::floor_i(lod + 0.5).max(0) as f32
+                        };
+                        tex.sampler(lod).sample(hx, hy)
+                    }
                     None => tex.mean() as f32,
                 };
                 let xl = fastmath::ln(refl * env + dark);
@@ -483,6 +511,7 @@ impl EventCamera {
         let r_dark = params.shot_noise_rate_hz;
         let (fac, half) = (params.shot_noise_bright_factor, params.shot_noise_half_lux);
         let view = TexView::new(tex);
+        let trilinear = params.trilinear;
         let consts = PixelConsts {
             origin,
             refr,
@@ -542,7 +571,11 @@ impl EventCamera {
                     let lod = lods(&view, bs, als, &pose_lod);
                     let mut bt = Batch::default();
                     for l in 0..nl {
-                        bt.set(&view, l, &bs[l], lod[l]);
+                        if trilinear {
+                            bt.set(&view, l, &bs[l], lod[l]);
+                        } else {
+                            bt.set_nearest(&view, l, &bs[l], lod[l]);
+                        }
                     }
                     log_samples(&view, &bt, &photo, &steps, &mut input);
                     run_lanes(
@@ -694,6 +727,24 @@ mod tests {
         let corner = |ev: &[Event]| ev.iter().filter(|e| e.x < 16 && e.y < 16).count() as f64;
         let rc = (corner(&a) - corner(&u)).abs() / corner(&u).max(1.0);
         assert!(rc < 0.05, "corner tile {} vs {}", corner(&a), corner(&u));
+    }
+
+    #[test]
+    fn nearest_mip_level_stays_close_to_the_trilinear_reads() {
+        let tri = EventCameraParams {
+            trilinear: true,
+            ..EventCameraParams::noise_free()
+        };
+        let (a, _) = run(EventCameraParams::noise_free(), 500.0, 20.0, 10);
+        let (b, _) = run(tri, 500.0, 20.0, 10);
+        assert_ne!(a, b, "the option changes the reads");
+        let rel = (a.len() as f64 - b.len() as f64).abs() / b.len() as f64;
+        assert!(
+            rel < 0.02,
+            "{} nearest vs {} trilinear ({rel})",
+            a.len(),
+            b.len()
+        );
     }
 
     #[test]
