@@ -58,6 +58,7 @@
 
 use crate::batch::{Batch, LANES, TexView, blur_sum, lods};
 use crate::error::{SimError, invalid, non_negative, positive};
+use crate::normal::fill_normals;
 use crate::render::{CameraGeometry, PoseHistory, RayPose, Sampling, TileGrid};
 use crate::world::World;
 use ftq_core::msg::{CameraInfo, Image};
@@ -418,19 +419,25 @@ impl FrameCamera {
             .enumerate()
             .for_each(|(y, (row, rrow))| {
                 let mut rng = frame_rng.fork(y as u64);
-                for (o, &r) in row.iter_mut().zip(rrow) {
-                    let mean_e = r as f64 * e_per_refl;
+                // The row's normal draws first (bulk Box-Muller, `crate::normal`), then the
+                // draws of the dim pixels' exact path from the same stream.
+                let mut z = vec![0f32; row.len()];
+                fill_normals(&mut rng, &mut z);
+                let d = dn_per_e;
+                let (var_e, var_adc) = ((rn * rn) as f32, adc * adc);
+                for ((o, &r), &zn) in row.iter_mut().zip(rrow).zip(&z) {
+                    let mean_e = r * e_per_refl as f32;
                     let dn = if mean_e >= 30.0 {
                         // Shot (Poisson, normal above 30 e- as in `Rng::poisson`), read and ADC
                         // noise are independent normals: one draw of the summed variance.
-                        let d = dn_per_e as f64;
-                        let var = d * d * (mean_e + rn * rn) + (adc * adc) as f64;
-                        (mean_e * d + var.sqrt() * rng.normal()) as f32
+                        let var = d * d * (mean_e + var_e) + var_adc;
+                        mean_e * d + var.sqrt() * zn
                     } else {
-                        let e = rng.poisson(mean_e) as f64 + rng.gauss(0.0, rn);
-                        e as f32 * dn_per_e + adc * rng.normal() as f32
+                        let e = rng.poisson(mean_e as f64) as f64 + rng.gauss(0.0, rn);
+                        e as f32 * d + adc * rng.normal() as f32
                     };
-                    *o = dn.round().clamp(0.0, 255.0) as u8;
+                    // Round half up and clip to 8 bits (`as` saturates; dn is finite).
+                    *o = ((dn + 0.5) as i32).clamp(0, 255) as u8;
                 }
             });
         self.frame_index += 1;

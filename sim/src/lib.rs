@@ -17,7 +17,8 @@
 //! - [`scenario`]: the TOML scenario; [`simulator`]: everything advanced by the closed loop;
 //! - [`fidelity`]: the checks behind `ftq sim-check` (blur, sampling convergence, lux sweep,
 //!   spin after failure);
-//! - [`fastmath`]: inline `ln` / `exp` / `floor` for the pixel loops.
+//! - [`fastmath`]: inline `ln` / `exp` / `floor` for the pixel loops; [`normal`]: bulk
+//!   Box-Muller normals for the frame camera's noise.
 //!
 //! Quick start (closed loop, the controller is yours):
 //!
@@ -49,6 +50,7 @@ pub mod fastmath;
 pub mod fidelity;
 pub mod frame_camera;
 pub mod imu;
+pub mod normal;
 mod radix;
 pub mod range;
 pub mod render;
