@@ -8,6 +8,7 @@
 //! - `events_spin_100ms`: plant + IMU + range + event camera in the relaxed-hover spin,
 //!   100 ms (throughput reported in events per second of wall time), default (adaptive)
 //!   sampling; target >= 1x real time (< 100 ms);
+//! - `events_spin_100ms_2px`: the same at `max_px_per_sample = 2` (half the samples);
 //! - `events_spin_100ms_uniform_baseline`: the same with the previous default schedule (uniform,
 //!   0.5 px per sample), the baseline of the speed-up in the same run.
 //!
@@ -116,6 +117,20 @@ fn events_spin_100ms(b: Bencher) {
     let n = fly(&mut probe, u, 100_000_000);
     b.counter(ItemsCount::new(n))
         .with_inputs(|| spinning(CameraChoice::Events))
+        .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 100_000_000));
+}
+
+#[divan::bench(sample_count = 2)]
+fn events_spin_100ms_2px(b: Bencher) {
+    // The same at 2 px of motion per sample (a configuration for sweeps: +1.9 % events).
+    let p = EventCameraParams {
+        max_px_per_sample: 2.0,
+        ..Default::default()
+    };
+    let (mut probe, u) = spinning_with(CameraChoice::Events, p.clone());
+    let n = fly(&mut probe, u, 100_000_000);
+    b.counter(ItemsCount::new(n))
+        .with_inputs(|| spinning_with(CameraChoice::Events, p.clone()))
         .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 100_000_000));
 }
 

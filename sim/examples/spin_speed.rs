@@ -1,6 +1,8 @@
 //! Timing of the simulator in the relaxed-hover spin after a rotor-2 failure (the benchmark's
 //! scenario), with per-packet sampling statistics. Args: camera ("events" or "frames"), span (ms),
-//! sampling ("adaptive" or "uniform"), "hover" to hover without a failure instead. Prints wall and CPU time (the machine may be shared).
+//! sampling ("adaptive" or "uniform"), "hover" to hover without a failure instead ("spin" keeps
+//! the failure), the event camera's `max_px_per_sample` (default 1). Prints wall and CPU time
+//! (the machine may be shared).
 use ftq_core::msg::SensorMsg;
 use ftq_sim::dynamics::{paper_primary_axis, relaxed_hover};
 use ftq_sim::world::TextureSpec;
@@ -27,6 +29,9 @@ fn main() {
         sc.sensors.event_camera.sampling = ftq_sim::event_camera::Sampling::Uniform;
         sc.sensors.event_camera.max_px_per_sample = 0.5;
         sc.sensors.frame_camera.sampling = ftq_sim::event_camera::Sampling::Uniform;
+    }
+    if let Some(px) = args.get(4) {
+        sc.sensors.event_camera.max_px_per_sample = px.parse().expect("max px per sample");
     }
     let n = paper_primary_axis(&sc.dynamics.vehicle, 2, 0.15);
     let eq = relaxed_hover(&sc.dynamics, 2, n).expect("relaxed hover");

@@ -37,7 +37,10 @@
 //! of radiation ~300 lm/W, mean photon energy ~2.3 eV): `K = 40 500 e-/(lux s)`. The count is
 //! drawn from a Poisson law (photon shot noise), read noise (electrons, before the gain) is added,
 //! the analogue gain `G = 10^(dB/20)` (0..12 dB) amplifies, ADC noise (DN) is added, and the value
-//! `DN = G n * 255 / n_fs` is rounded and clipped to 8 bits.
+//! `DN = G n * 255 / n_fs` is rounded (half up) and clipped to 8 bits. Above 30 e- the Poisson
+//! law is normal to within what 8 bits resolve, so shot, read and ADC noise are one normal draw
+//! of the summed variance, taken from the row's bulk Box-Muller normals ([`crate::normal`]);
+//! dimmer pixels draw the Poisson count, the read noise and the ADC noise separately.
 //!
 //! **Radiometric calibration.** The one free constant is the full-scale charge `n_fs` (electrons
 //! at DN 255 and 0 dB). Auto-exposure drives the mean image level to `ae_target_dn` = 100, so at
