@@ -1,6 +1,6 @@
 //! Fingerprints of short event streams and rendered frames, to check that a change of the pixel
 //! loops leaves the output bit-identical: prints an FNV-1a hash of every event `(t, x, y, p)` and
-//! of the frame camera's reflectance image for a few fixed cases (bright / dark spin, a static
+//! of the frame camera's reflectance image and captured 8-bit frames for a few fixed cases (bright / dark spin, a static
 //! dark scene with noise, a packet whose start precedes the recorded trajectory).
 //!
 //! Run: `cargo run --release -p ftq-sim --example event_hash`.
@@ -112,5 +112,23 @@ fn main() {
             "frame at {t_ms} ms, {exp} s: {} blur samples, hash {:016x}",
             s.blur_samples, f.0
         );
+    }
+    // Captured 8-bit frames (noise, auto-exposure) in bright light and in the dark, where the
+    // dim pixels take the exact Poisson path.
+    for lux in [500.0, 1.0] {
+        let tex = Texture::procedural(2, 1024, 0.005, 0.16).unwrap();
+        let world = World::new(tex, lux).unwrap();
+        let mut cam = FrameCamera::new(
+            &reference_frame_camera(),
+            FrameCameraParams::default(),
+            Rng::new(1),
+        )
+        .unwrap();
+        let mut f = Fnv::new();
+        for t_ms in [20, 40, 60] {
+            let img = cam.capture(t_ms * 1_000_000, &h, &world).unwrap();
+            f.bytes(&img.data);
+        }
+        println!("captured frames at {lux} lux: hash {:016x}", f.0);
     }
 }

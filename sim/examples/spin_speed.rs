@@ -1,5 +1,6 @@
 //! Timing of the simulator in the relaxed-hover spin after a rotor-2 failure (the benchmark's
-//! scenario), with per-packet sampling statistics. Args: camera ("events" or "frames"), span (ms),
+//! scenario), with per-packet sampling statistics. Args: camera ("events", "frames" or "none"),
+//! span (ms),
 //! sampling ("adaptive" or "uniform"), "hover" to hover without a failure instead ("spin" keeps
 //! the failure), the event camera's `max_px_per_sample` (default 1). Prints wall and CPU time
 //! (the machine may be shared).
@@ -13,6 +14,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let camera = match args.first().map(|s| s.as_str()) {
         Some("frames") => CameraChoice::Frames,
+        Some("none") => CameraChoice::None,
         _ => CameraChoice::Events,
     };
     let ms: i64 = args.get(1).map(|s| s.parse().expect("ms")).unwrap_or(100);

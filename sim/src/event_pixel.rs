@@ -140,7 +140,7 @@ impl Pixel {
                 };
                 let te = (ta + (tb - ta) * frac as f64).max(st.refractory_until);
                 out.events.push(Event {
-                    t_ns: c.origin + (te * 1e9).round() as Nanos,
+                    t_ns: c.origin + crate::fastmath::round_i64(te * 1e9) as Nanos,
                     x: xi,
                     y: yi,
                     polarity: pol,
@@ -165,7 +165,7 @@ impl Pixel {
                 st.refractory_until = te + c.refr;
                 out.noise += 1;
                 out.events.push(Event {
-                    t_ns: c.origin + (te * 1e9).round() as Nanos,
+                    t_ns: c.origin + crate::fastmath::round_i64(te * 1e9) as Nanos,
                     x: xi,
                     y: yi,
                     polarity: pol,

@@ -11,6 +11,19 @@ pub fn floor_i(x: f32) -> i32 {
     i - ((x < i as f32) as i32)
 }
 
+/// `x.round() as i64` (half away from zero) without the library call of the baseline target:
+/// truncate, then compare the exact remainder with one half (exact for |x| < 2^52; larger or
+/// non-finite values take the library path).
+#[inline(always)]
+pub fn round_i64(x: f64) -> i64 {
+    if !(x.abs() < 4.0e15) {
+        return x.round() as i64;
+    }
+    let i = x as i64;
+    let r = x - i as f64;
+    i + (r >= 0.5) as i64 - (r <= -0.5) as i64
+}
+
 /// Natural logarithm of a positive, finite, normal `x`.
 #[inline(always)]
 pub fn ln(x: f32) -> f32 {
@@ -67,6 +80,31 @@ mod tests {
                 let tol = 2e-6 + 8e-8 * x.abs();
                 assert!((r - 1.0).abs() < tol, "exp {x}: {r}");
             }
+        }
+        for x in [
+            0.0,
+            0.5,
+            -0.5,
+            1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            7.3e14 + 0.5,
+            1e17,
+            -3e18,
+            f64::NAN,
+            f64::INFINITY,
+            12345.678,
+            -0.7,
+        ] {
+            assert_eq!(round_i64(x), x.round() as i64, "round {x}");
+        }
+        let mut z = 0.37f64;
+        for _ in 0..10_000 {
+            z = (z * 7.13 + 0.377).fract();
+            let x = (z - 0.5) * 2e7;
+            assert_eq!(round_i64(x), x.round() as i64, "round {x}");
         }
         assert_eq!(floor_i(-0.5), -1);
         assert_eq!(floor_i(2.0), 2);

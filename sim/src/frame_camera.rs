@@ -428,19 +428,24 @@ impl FrameCamera {
                 fill_normals(&mut rng, &mut z);
                 let d = dn_per_e;
                 let (var_e, var_adc) = ((rn * rn) as f32, adc * adc);
+                let e_per = e_per_refl as f32;
+                let to_u8 = |dn: f32| ((dn + 0.5) as i32).clamp(0, 255) as u8;
+                // Every pixel by the bright-pixel law first (a branch-free loop the compiler
+                // vectorizes), then the few dim pixels again by their exact draws, in row order.
                 for ((o, &r), &zn) in row.iter_mut().zip(rrow).zip(&z) {
-                    let mean_e = r * e_per_refl as f32;
-                    let dn = if mean_e >= 30.0 {
-                        // Shot (Poisson, normal above 30 e- as in `Rng::poisson`), read and ADC
-                        // noise are independent normals: one draw of the summed variance.
-                        let var = d * d * (mean_e + var_e) + var_adc;
-                        mean_e * d + var.sqrt() * zn
-                    } else {
-                        let e = rng.poisson(mean_e as f64) as f64 + rng.gauss(0.0, rn);
-                        e as f32 * d + adc * rng.normal() as f32
-                    };
+                    // Shot (Poisson, normal above 30 e- as in `Rng::poisson`), read and ADC
+                    // noise are independent normals: one draw of the summed variance.
+                    let mean_e = r * e_per;
+                    let var = d * d * (mean_e + var_e) + var_adc;
                     // Round half up and clip to 8 bits (`as` saturates; dn is finite).
-                    *o = ((dn + 0.5) as i32).clamp(0, 255) as u8;
+                    *o = to_u8(mean_e * d + var.sqrt() * zn);
+                }
+                for (o, &r) in row.iter_mut().zip(rrow) {
+                    let mean_e = r * e_per;
+                    if mean_e < 30.0 {
+                        let e = rng.poisson(mean_e as f64) as f64 + rng.gauss(0.0, rn);
+                        *o = to_u8(e as f32 * d + adc * rng.normal() as f32);
+                    }
                 }
             });
         self.frame_index += 1;
