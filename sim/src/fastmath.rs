@@ -16,7 +16,7 @@ pub fn floor_i(x: f32) -> i32 {
 /// non-finite values take the library path).
 #[inline(always)]
 pub fn round_i64(x: f64) -> i64 {
-    if !(x.abs() < 4.0e15) {
+    if x.is_nan() || x.abs() >= 4.0e15 {
         return x.round() as i64;
     }
     let i = x as i64;
