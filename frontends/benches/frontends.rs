@@ -10,6 +10,12 @@
 //!   100-feature KLT;
 //! - `tracker_frame`: the whole `FeatureTracker::process` (pyramid, KLT forward and backward,
 //!   RANSAC, bookkeeping, re-detection when needed).
+//! - `tracker_spin_22rad_s`: `FeatureTracker::process` as the estimator drives it on a spinning
+//!   flight: frame `k` is the first rotated by `0.44 k` rad about the principal point (22 rad/s
+//!   at 50 Hz) and the gyro seed carries that rotation, so every track takes the warped path,
+//!   forward and backward; the tracker is reset after 16 frames (1 in 16 iterations only
+//!   detects). Arguments: the default backward pass (`from_start`) and the one before
+//!   2026-12-13 (`independent`, the baseline of the same run).
 //! - `klt_100_warped_rot25deg`: what the estimator's spinning flights cost: the second frame is
 //!   the first rotated by 25 deg about its centre (22 rad/s at 50 Hz), seeds carry that rotation
 //!   as their affine map (the warped template path, not the identity shortcut) and a
@@ -26,7 +32,8 @@ use ftq_frontends::event_frame::{EventFrameBuilder, WindowMotion};
 use ftq_frontends::fast::{BucketParams, detect, select_bucketed};
 use ftq_frontends::klt::{LkParams, Seed, WarpedParams, track, track_warped};
 use ftq_frontends::pyramid::{KltPyramid, pyr_down};
-use ftq_frontends::tracker::{FeatureTracker, TrackerParams};
+use ftq_frontends::tracker::{BackwardPass, FeatureTracker, TrackerParams};
+use nalgebra::Matrix3;
 use nalgebra::Vector3;
 
 fn main() {
@@ -191,6 +198,40 @@ fn tracker_frame(b: divan::Bencher) {
         t += 20_000_000;
         let img = if k % 2 == 0 { &i0 } else { &i1 };
         tr.process(img, t, None).unwrap().observations.len()
+    });
+}
+
+#[divan::bench(args = ["from_start", "independent"])]
+fn tracker_spin_22rad_s(b: divan::Bencher, backward: &str) {
+    let (i0, _) = frames();
+    let step = 0.44f64;
+    let (cx, cy) = (192.09, 124.72);
+    let imgs: Vec<GrayImage> = (0..16)
+        .map(|k| i0.rotated_about(step * k as f64, cx, cy))
+        .collect();
+    // Image rotation by +step about the optical axis: the camera turned by -step about z.
+    let (c, s) = (step.cos(), step.sin());
+    let r = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+    let cam = AnyCamera::from_info(&reference_frame_camera()).unwrap();
+    let params = TrackerParams {
+        backward: if backward == "independent" {
+            BackwardPass::Independent
+        } else {
+            BackwardPass::default()
+        },
+        ..TrackerParams::default()
+    };
+    let mut tr = FeatureTracker::new(cam, params).unwrap();
+    let (mut k, mut t) = (0usize, 0i64);
+    b.bench_local(|| {
+        if k % imgs.len() == 0 {
+            tr.reset();
+        }
+        let seed = (k % imgs.len() != 0).then_some(&r);
+        let o = tr.process(&imgs[k % imgs.len()], t, seed).unwrap();
+        k += 1;
+        t += 20_000_000;
+        o.observations.len()
     });
 }
 

@@ -187,12 +187,11 @@ fn median(v: &[f64]) -> f64 {
     v[v.len() / 2]
 }
 
-#[test]
-fn frame_frontend_at_20_rad_s() {
+/// The frame front-end with `params` over 8 blurred, noisy frames of the spinning rig.
+fn run_frames(rig: &Rig, params: TrackerParams) -> Vec<FrameObservations> {
     let world = World::new();
-    let rig = Rig::new(reference_frame_camera());
     let mut rng = Rng::new(11);
-    let mut fe = FrameFrontend::new(&rig.info, TrackerParams::default()).unwrap();
+    let mut fe = FrameFrontend::new(&rig.info, params).unwrap();
     let (w, h) = (376usize, 240usize);
     let exposure = 0.002;
     let mut frames = vec![];
@@ -234,6 +233,13 @@ fn frame_frontend_at_20_rad_s() {
         last_t = t_ns;
         frames.push(obs);
     }
+    frames
+}
+
+#[test]
+fn frame_frontend_at_20_rad_s() {
+    let rig = Rig::new(reference_frame_camera());
+    let frames = run_frames(&rig, TrackerParams::default());
     let e = evaluate(&rig, &frames);
     let med = median(&e.errors);
     let surv = e.survived3 as f64 / e.born as f64;
@@ -251,6 +257,46 @@ fn frame_frontend_at_20_rad_s() {
     // Persistent flags appear from the third frame on.
     assert!(frames[2].observations.iter().any(|o| o.persistent));
     assert!(!frames[1].observations.iter().any(|o| o.persistent));
+}
+
+/// The default backward pass (VINS-Mono style: from the forward start, level 0 only) against
+/// the independent one (inverse-gyro start, all levels): the kept tracks' positions are the
+/// forward results either way, so every track that both keep has the same pixel, bit for bit,
+/// and the decisions differ at most for a few borderline round trips.
+#[test]
+fn backward_pass_from_start_agrees_with_the_independent_one() {
+    use ftq_frontends::tracker::BackwardPass;
+    let rig = Rig::new(reference_frame_camera());
+    let fast = run_frames(&rig, TrackerParams::default());
+    let slow = run_frames(
+        &rig,
+        TrackerParams {
+            backward: BackwardPass::Independent,
+            ..TrackerParams::default()
+        },
+    );
+    let (mut same, mut total) = (0usize, 0usize);
+    for (a, b) in fast.iter().zip(&slow) {
+        for o in &b.observations {
+            total += 1;
+            if let Some(f) = a.observations.iter().find(|f| f.track_id == o.track_id) {
+                // Ids stay in step until re-detection differs; before that the pixel matches.
+                if f.length == o.length {
+                    assert_eq!(f.px, o.px, "track {}", o.track_id);
+                    same += 1;
+                }
+            }
+        }
+    }
+    let kept = |v: &[FrameObservations]| v.iter().map(|f| f.observations.len()).sum::<usize>();
+    eprintln!(
+        "backward from start: {} observations, independent: {}; {same} of {total} identical",
+        kept(&fast),
+        kept(&slow)
+    );
+    assert!(same as f64 >= 0.95 * total as f64, "{same} of {total}");
+    let (ef, es) = (evaluate(&rig, &fast), evaluate(&rig, &slow));
+    assert!(median(&ef.errors) < 0.3 && median(&ef.errors) <= median(&es.errors) + 0.02);
 }
 
 /// ESIM-style events in `[t_end - span, t_end]`: log intensity `ln(1 + I)` sampled every
