@@ -32,7 +32,7 @@ pub struct ReplayArgs {
     /// Do not initialize the estimator from the first ground-truth pose.
     #[arg(long)]
     pub no_gt_init: bool,
-    /// Print one JSON object (ate_m, yaw_err_deg, frames, tracking_losses, wall_s, ...).
+    /// Print one JSON object (ate_m, sim3_scale, yaw_err_deg, frames, tracking_losses, wall_s, ...).
     #[arg(long)]
     pub json: bool,
 }
@@ -146,10 +146,22 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         }
     };
     let ate = eval.as_ref().map(|e| e.ate_trans.rmse);
+    // Scale drift: the scale of the Sim(3) alignment (1 = metric scale right).
+    let sim3_scale = (!gt.is_empty())
+        .then(|| {
+            let o = EvalOptions {
+                align: AlignMethod::Sim3,
+                max_diff: 0.01,
+                ..EvalOptions::default()
+            };
+            evaluate(&gt, &est_traj, &o).ok().map(|e| e.scale)
+        })
+        .flatten();
     let score = rep.score;
     let vt = rep.vio_timings.unwrap_or_default();
     let out = serde_json::json!({
         "ate_m": ate,
+        "sim3_scale": sim3_scale,
         "yaw_err_deg": score.map(|s| s.yaw_err_deg),
         "yaw_err_max_deg": score.map(|s| s.yaw_err_max_deg),
         "tilt_err_deg": score.map(|s| s.tilt_err_deg),
@@ -173,6 +185,12 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         match ate {
             Some(x) => println!("ATE (position + yaw aligned): {x:.4} m"),
             None => println!("no ground truth in the log: no ATE"),
+        }
+        if let Some(k) = sim3_scale {
+            println!(
+                "scale (Sim(3) alignment): {k:.4} ({:+.2} %)",
+                100.0 * (k - 1.0)
+            );
         }
         if let Some(s) = score {
             println!(
