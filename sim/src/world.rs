@@ -24,10 +24,15 @@
 //! The procedural texture ([`Texture::procedural`]) is log-normal reflectance from multi-octave
 //! periodic value noise with a `1/f` amplitude spectrum (natural-image statistics, octaves from
 //! 2.5 m down to 2 cm) plus sharp-edged patches (tiles / prints at ~0.3 m scale): RMS log-contrast
-//! about 0.5, reflectance clamped to 0.03..0.85.
+//! about 0.5, reflectance clamped to 0.03..0.85. It is built from tables: each lattice's hash
+//! values once, each grid column's lattice indices and smoothstep weight once (`GridNoise`), rows in
+//! parallel, the exponentials of the mean fit in parallel with the sums in texel order; the texels
+//! are the same bits as the pointwise definition (tested). Procedural textures are cached per spec
+//! in the process ([`TextureSpec::build`]).
 
 use crate::error::{SimError, invalid, positive};
 use serde::{Deserialize, Serialize};
+use std::sync::{Arc, Mutex};
 
 /// A mip-mapped, periodic reflectance texture.
 #[derive(Debug, Clone)]
@@ -38,8 +43,9 @@ pub struct Texture {
     /// of two.
     levels: Vec<(usize, usize, usize)>,
     /// Texels of every level, row-major, level after level (one buffer, so that batched reads
-    /// of different levels share one base address, see [`crate::batch`]).
-    data: Vec<f32>,
+    /// of different levels share one base address, see [`crate::batch`]); shared, so that a
+    /// clone (and a texture from the build cache, [`TextureSpec::build`]) costs no copy.
+    data: Arc<[f32]>,
     mean: f64,
 }
 
@@ -73,8 +79,18 @@ impl Default for TextureSpec {
     }
 }
 
+/// How many procedural textures [`TextureSpec::build`] keeps (the oldest is dropped first; the
+/// default 2048^2 texture with its mip chain is 22 MB).
+pub const TEXTURE_CACHE_LEN: usize = 4;
+
+/// Procedural textures built in this process, oldest first.
+static TEXTURE_CACHE: Mutex<Vec<(TextureSpec, Texture)>> = Mutex::new(Vec::new());
+
 impl TextureSpec {
-    /// Build the texture.
+    /// Build the texture. Procedural textures are a pure function of their spec, so the last
+    /// few built in this process are kept ([`TEXTURE_CACHE_LEN`]) and a simulator built with the
+    /// same spec again (a sweep's next cell, a test's next flight) shares the texels instead of
+    /// rebuilding them. A PNG is read from its file every time (the file may change).
     pub fn build(&self) -> Result<Texture, SimError> {
         match self {
             TextureSpec::Procedural {
@@ -82,7 +98,27 @@ impl TextureSpec {
                 size,
                 texel_m,
                 mean_reflectance,
-            } => Texture::procedural(*seed, *size, *texel_m, *mean_reflectance),
+            } => {
+                let cache = TEXTURE_CACHE.lock().ok();
+                if let Some(t) = cache
+                    .as_ref()
+                    .and_then(|c| c.iter().find(|(s, _)| s == self).map(|(_, t)| t.clone()))
+                {
+                    return Ok(t);
+                }
+                // Build outside the lock: other threads' simulators are not held up by it.
+                drop(cache);
+                let t = Texture::procedural(*seed, *size, *texel_m, *mean_reflectance)?;
+                if let Ok(mut c) = TEXTURE_CACHE.lock() {
+                    if !c.iter().any(|(s, _)| s == self) {
+                        if c.len() >= TEXTURE_CACHE_LEN {
+                            c.remove(0);
+                        }
+                        c.push((self.clone(), t.clone()));
+                    }
+                }
+                Ok(t)
+            }
             TextureSpec::Png {
                 path,
                 texel_m,
@@ -105,7 +141,9 @@ fn hash2(seed: u64, oct: u64, x: u64, y: u64) -> f64 {
     (z >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0
 }
 
-/// Periodic value noise on a lattice of `cells x cells` over the unit torus, C1 (smoothstep).
+/// Periodic value noise on a lattice of `cells x cells` over the unit torus, C1 (smoothstep):
+/// the definition that [`GridNoise`] tabulates (kept for its test).
+#[cfg(test)]
 fn value_noise(seed: u64, oct: u64, cells: usize, u: f64, v: f64) -> f64 {
     let x = u * cells as f64;
     let y = v * cells as f64;
@@ -123,6 +161,81 @@ fn value_noise(seed: u64, oct: u64, cells: usize, u: f64, v: f64) -> f64 {
     let top = a + (b - a) * sx;
     let bot = cc + (d - cc) * sx;
     top + (bot - top) * sy
+}
+
+/// Periodic value noise (a `cells x cells` lattice of [`hash2`] values over the unit torus,
+/// bilinear with smoothstep weights `s(t) = t^2 (3 - 2 t)`, so C1) evaluated at the texel centres
+/// `u = (x + 0.5) / size` of a `size x size` grid. The lattice values are hashed once into a table
+/// and each column's (and row's) two lattice indices and weight computed once, so a texel costs
+/// four table reads and the two-level blend, the same f64 operations in the same order as the
+/// pointwise definition (bit-identical; tested).
+struct GridNoise {
+    cells: usize,
+    /// `hash2(seed, oct, i, j)` at `[j * cells + i]`.
+    table: Vec<f64>,
+    /// Per grid index: lattice indices `i0`, `i0 + 1` (wrapped) and the smoothstep weight.
+    axis: Vec<(usize, usize, f64)>,
+}
+
+impl GridNoise {
+    fn new(seed: u64, oct: u64, cells: usize, size: usize) -> Self {
+        let mut table = Vec::with_capacity(cells * cells);
+        for j in 0..cells as u64 {
+            for i in 0..cells as u64 {
+                table.push(hash2(seed, oct, i, j));
+            }
+        }
+        let c = cells as i64;
+        let axis = (0..size)
+            .map(|k| {
+                let u = (k as f64 + 0.5) / size as f64;
+                let x = u * cells as f64;
+                let x0 = x.floor();
+                let f = x - x0;
+                let sx = f * f * (3.0 - 2.0 * f);
+                let i0 = x0 as i64;
+                (
+                    i0.rem_euclid(c) as usize,
+                    (i0 + 1).rem_euclid(c) as usize,
+                    sx,
+                )
+            })
+            .collect();
+        GridNoise { cells, table, axis }
+    }
+
+    /// The noise along grid row `y`.
+    fn row(&self, y: usize) -> GridRow<'_> {
+        let (j0, j1, sy) = self.axis[y];
+        let c = self.cells;
+        GridRow {
+            r0: &self.table[j0 * c..(j0 + 1) * c],
+            r1: &self.table[j1 * c..(j1 + 1) * c],
+            sy,
+            axis: &self.axis,
+        }
+    }
+}
+
+/// One grid row of a [`GridNoise`]: its two lattice rows and weight.
+struct GridRow<'a> {
+    r0: &'a [f64],
+    r1: &'a [f64],
+    sy: f64,
+    axis: &'a [(usize, usize, f64)],
+}
+
+impl GridRow<'_> {
+    /// The noise at grid column `x`.
+    #[inline(always)]
+    fn at(&self, x: usize) -> f64 {
+        let (i0, i1, sx) = self.axis[x];
+        let (a, b) = (self.r0[i0], self.r0[i1]);
+        let (cc, d) = (self.r1[i0], self.r1[i1]);
+        let top = a + (b - a) * sx;
+        let bot = cc + (d - cc) * sx;
+        top + (bot - top) * self.sy
+    }
 }
 
 impl Texture {
@@ -163,8 +276,9 @@ impl Texture {
             let mut nd = vec![0f32; nw * nh];
             for y in 0..nh {
                 for x in 0..nw {
-                    let (x0, y0) = ((2 * x) % w, (2 * y) % h);
-                    let (x1, y1) = ((2 * x + 1) % w, (2 * y + 1) % h);
+                    // Powers of two: `& (n - 1)` is the wrap `% n`.
+                    let (x0, y0) = ((2 * x) & (w - 1), (2 * y) & (h - 1));
+                    let (x1, y1) = ((2 * x + 1) & (w - 1), (2 * y + 1) & (h - 1));
                     nd[y * nw + x] =
                         0.25 * (d[y0 * w + x0] + d[y0 * w + x1] + d[y1 * w + x0] + d[y1 * w + x1]);
                 }
@@ -180,7 +294,7 @@ impl Texture {
         Ok(Texture {
             texel_m,
             levels,
-            data: all,
+            data: all.into(),
             mean,
         })
     }
@@ -214,52 +328,80 @@ impl Texture {
             cells *= 2;
         }
         let patch_cells = ((extent / 0.3).round() as usize).max(1);
-        let rows: Vec<Vec<f32>> = {
+        // Every lattice (the 1/f octaves, then the two patch lattices) tabulated on the texel grid.
+        let mut lattices: Vec<GridNoise> = octaves
+            .iter()
+            .enumerate()
+            .map(|(k, &c)| GridNoise::new(seed, k as u64, c, size))
+            .collect();
+        lattices.push(GridNoise::new(seed, 1000, patch_cells, size));
+        lattices.push(GridNoise::new(seed, 1001, 2 * patch_cells, size));
+        let n_oct = octaves.len();
+        // 1/f amplitude: each octave (twice the frequency) 0.72 of the previous one's amplitude
+        // (a little more than 1/sqrt(2), so the energy per octave falls slowly: pink-ish).
+        let mut amp = Vec::with_capacity(n_oct);
+        let mut norm = 0.0;
+        let mut a = 1.0;
+        for _ in 0..n_oct {
+            amp.push(a);
+            norm += a * a;
+            a *= 0.72;
+        }
+        let norm_sqrt = f64::sqrt(norm).max(1e-12);
+        let mut data = vec![0f32; size * size];
+        {
             use rayon::prelude::*;
-            (0..size)
-                .into_par_iter()
-                .map(|y| {
-                    let v = (y as f64 + 0.5) / size as f64;
-                    (0..size)
-                        .map(|x| {
-                            let u = (x as f64 + 0.5) / size as f64;
-                            // 1/f amplitude: each octave (twice the frequency) half the amplitude
-                            // of... sqrt(2) less keeps energy per octave nearly flat (pink).
-                            let mut n = 0.0;
-                            let mut a = 1.0;
-                            let mut norm = 0.0;
-                            for (k, &c) in octaves.iter().enumerate() {
-                                n += a * value_noise(seed, k as u64, c, u, v);
-                                norm += a * a;
-                                a *= 0.72;
-                            }
-                            let n = n / norm.sqrt().max(1e-12);
-                            // Sharp-edged patches: a threshold of mid-scale noise, with an edge
-                            // one texel wide (resolved by the mip pyramid).
-                            let m = value_noise(seed, 1000, patch_cells, u, v)
-                                + 0.5 * value_noise(seed, 1001, 2 * patch_cells, u, v);
-                            let patch = (m * 40.0).tanh();
-                            (1.1 * n + 0.45 * patch) as f32
-                        })
-                        .collect()
-                })
-                .collect()
-        };
-        let mut data: Vec<f32> = rows.into_iter().flatten().collect();
+            data.par_chunks_mut(size).enumerate().for_each(|(y, row)| {
+                let rows: Vec<GridRow<'_>> = lattices.iter().map(|g| g.row(y)).collect();
+                for (x, out) in row.iter_mut().enumerate() {
+                    let mut n = 0.0;
+                    for (r, &a) in rows[..n_oct].iter().zip(&amp) {
+                        n += a * r.at(x);
+                    }
+                    let n = n / norm_sqrt;
+                    // Sharp-edged patches: a threshold of mid-scale noise, with an edge one
+                    // texel wide (resolved by the mip pyramid).
+                    let m = rows[n_oct].at(x) + 0.5 * rows[n_oct + 1].at(x);
+                    let patch = (m * 40.0).tanh();
+                    *out = (1.1 * n + 0.45 * patch) as f32;
+                }
+            });
+        }
         // Log-normal reflectance with the requested mean (iterate the offset, clamp physical).
         let mut offset = mean_reflectance.ln();
         // Fixed-point iteration on a 1/7 subsample (the field is smooth at that scale), then
         // on every texel once (the clamp makes the mean a non-linear function of the offset).
+        // The exponentials are taken in parallel; the sum runs in texel order.
+        const BLOCK: usize = 1 << 18;
+        let mut refl = vec![0f64; BLOCK];
         for stride in [7, 7, 7, 7, 7, 7, 1, 1] {
-            let (mut s, mut n) = (0.0, 0usize);
-            for &l in data.iter().step_by(stride) {
-                s += (offset + l as f64).exp().clamp(0.03, 0.85);
-                n += 1;
+            use rayon::prelude::*;
+            let n = data.len().div_ceil(stride);
+            let (mut s, off) = (0.0, offset);
+            for start in (0..n).step_by(BLOCK) {
+                let len = BLOCK.min(n - start);
+                refl[..len]
+                    .par_chunks_mut(4096)
+                    .enumerate()
+                    .for_each(|(c, out)| {
+                        let first = start + c * 4096;
+                        for (i, r) in out.iter_mut().enumerate() {
+                            *r = (off + data[(first + i) * stride] as f64)
+                                .exp()
+                                .clamp(0.03, 0.85);
+                        }
+                    });
+                s = refl[..len].iter().fold(s, |s, &r| s + r);
             }
             offset += (mean_reflectance / (s / n as f64)).ln();
         }
-        for l in data.iter_mut() {
-            *l = ((offset + *l as f64).exp().clamp(0.03, 0.85)) as f32;
+        {
+            use rayon::prelude::*;
+            data.par_chunks_mut(4096).for_each(|c| {
+                for l in c {
+                    *l = ((offset + *l as f64).exp().clamp(0.03, 0.85)) as f32;
+                }
+            });
         }
         Self::from_reflectance(size, size, data, texel_m)
     }
@@ -543,6 +685,84 @@ mod tests {
         assert_eq!(t.num_levels(), 9);
         // Top level is the mean.
         assert!((t.level(8).2[0] as f64 - t.mean()).abs() < 1e-4);
+    }
+
+    #[test]
+    fn grid_noise_is_the_pointwise_value_noise() {
+        for (cells, size) in [(4, 64), (34, 256), (68, 256), (3, 100), (128, 256)] {
+            let g = GridNoise::new(11, 5, cells, size);
+            for y in 0..size {
+                let r = g.row(y);
+                let v = (y as f64 + 0.5) / size as f64;
+                for x in 0..size {
+                    let u = (x as f64 + 0.5) / size as f64;
+                    let want = value_noise(11, 5, cells, u, v);
+                    assert_eq!(r.at(x).to_bits(), want.to_bits(), "{cells} {size} {x} {y}");
+                }
+            }
+        }
+    }
+
+    /// FNV-1a of every level's layout and texels and of the mean.
+    fn fingerprint(t: &Texture) -> u64 {
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let mut put = |b: &[u8]| {
+            for &x in b {
+                h = (h ^ x as u64).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        };
+        for &(w, hh, off) in &t.levels {
+            put(&(w as u64).to_le_bytes());
+            put(&(hh as u64).to_le_bytes());
+            put(&(off as u64).to_le_bytes());
+        }
+        for v in t.data.iter() {
+            put(&v.to_bits().to_le_bytes());
+        }
+        put(&t.mean.to_bits().to_le_bytes());
+        h
+    }
+
+    #[test]
+    fn procedural_texture_is_bit_identical_to_the_pointwise_build() {
+        // Hash of the texture as built texel by texel from `value_noise` (before the tabulated
+        // build; `examples/texture_build.rs` prints the same hash).
+        let t = Texture::procedural(3, 256, 0.02, 0.3).unwrap();
+        assert_eq!(fingerprint(&t), 0x5e93_a11b_ce31_5f34);
+    }
+
+    #[test]
+    fn procedural_textures_come_from_the_cache() {
+        let spec = TextureSpec::Procedural {
+            seed: 12,
+            size: 128,
+            texel_m: 0.01,
+            mean_reflectance: 0.2,
+        };
+        let a = spec.build().unwrap();
+        let b = spec.build().unwrap();
+        assert!(Arc::ptr_eq(&a.data, &b.data));
+        let fresh = Texture::procedural(12, 128, 0.01, 0.2).unwrap();
+        assert_eq!(fingerprint(&a), fingerprint(&fresh));
+        let other = TextureSpec::Procedural {
+            seed: 13,
+            size: 128,
+            texel_m: 0.01,
+            mean_reflectance: 0.2,
+        }
+        .build()
+        .unwrap();
+        assert!(!Arc::ptr_eq(&a.data, &other.data));
+        assert_ne!(fingerprint(&a), fingerprint(&other));
+        // Bad specs are still errors (and are not cached).
+        let bad = TextureSpec::Procedural {
+            seed: 12,
+            size: 100,
+            texel_m: 0.01,
+            mean_reflectance: 0.2,
+        };
+        assert!(bad.build().is_err());
+        assert!(bad.build().is_err());
     }
 
     #[test]
