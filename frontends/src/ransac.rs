@@ -35,16 +35,33 @@ impl Default for RansacParams {
     }
 }
 
-/// Angular residual of one correspondence under translation direction `t` (see module docs).
-fn residual(t: &Vector3<f64>, rb0: &Vector3<f64>, b1: &Vector3<f64>) -> f64 {
-    let rot_only = rb0.cross(b1).norm().atan2(rb0.dot(b1));
+/// Whether a correspondence is an inlier under translation direction `t` (see module docs):
+/// its angular residual `min(epipolar angle, rotation-only angle)` is below `thr`. The
+/// rotation-only angle `rot_only` does not depend on `t` and is computed once per
+/// correspondence; the epipolar angle is only needed when the rotation alone does not explain
+/// the correspondence (the same decision as computing the minimum, without its `asin`).
+#[inline]
+fn is_inlier(
+    t: &Vector3<f64>,
+    rb0: &Vector3<f64>,
+    b1: &Vector3<f64>,
+    rot_only: f64,
+    thr: f64,
+) -> bool {
+    if rot_only < thr {
+        return true;
+    }
     let plane = t.cross(rb0);
     let pn = plane.norm();
     if pn < 1e-12 {
-        return rot_only;
+        return false;
     }
-    let epi = (b1.dot(&plane) / pn).abs().min(1.0).asin();
-    epi.min(rot_only)
+    (b1.dot(&plane) / pn).abs().min(1.0).asin() < thr
+}
+
+/// The rotation-only angle `angle(R b0, b1)`.
+fn rotation_only(rb0: &Vector3<f64>, b1: &Vector3<f64>) -> f64 {
+    rb0.cross(b1).norm().atan2(rb0.dot(b1))
 }
 
 /// Inlier mask of the correspondences `(b0[i], b1[i])` (unit bearings in the previous and
@@ -61,15 +78,16 @@ pub fn two_point_ransac(
     let rb0: Vec<Vector3<f64>> = b0[..n].iter().map(|b| r_c1c0 * b).collect();
     let normals: Vec<Vector3<f64>> = rb0.iter().zip(&b1[..n]).map(|(a, b)| a.cross(b)).collect();
     let thr = params.threshold_rad;
+    let rot: Vec<f64> = (0..n).map(|i| rotation_only(&rb0[i], &b1[i])).collect();
+    if n < 2 {
+        return rot.iter().map(|&a| a < thr).collect();
+    }
     let score = |t: &Vector3<f64>| -> (usize, Vec<bool>) {
-        let m: Vec<bool> = (0..n).map(|i| residual(t, &rb0[i], &b1[i]) < thr).collect();
+        let m: Vec<bool> = (0..n)
+            .map(|i| is_inlier(t, &rb0[i], &b1[i], rot[i], thr))
+            .collect();
         (m.iter().filter(|&&v| v).count(), m)
     };
-    if n < 2 {
-        return (0..n)
-            .map(|i| rb0[i].cross(&b1[i]).norm().atan2(rb0[i].dot(&b1[i])) < thr)
-            .collect();
-    }
     // Rotation-only model as the baseline.
     let (mut best_n, mut best) = score(&Vector3::zeros());
     let mut iters_needed = params.max_iters;
@@ -106,6 +124,41 @@ pub fn two_point_ransac(
 mod tests {
     use super::*;
     use ftq_core::so3;
+
+    /// The short-cut inlier test decides exactly as `min(epipolar, rotation-only) < thr`
+    /// (random bearings, hypotheses and thresholds, including degenerate `t`).
+    #[test]
+    fn inlier_test_equals_the_minimum_residual() {
+        let mut rng = Rng::new(8);
+        let unit = |rng: &mut Rng| rng.normal3(1.0).normalize();
+        let mut agree = 0;
+        for k in 0..20000 {
+            let (rb0, b1) = (unit(&mut rng), unit(&mut rng));
+            // Nearby pairs so that both branches are exercised.
+            let b1 = (rb0 + b1 * rng.uniform_range(0.0, 0.02)).normalize();
+            let t = if k % 50 == 0 {
+                Vector3::zeros()
+            } else {
+                unit(&mut rng)
+            };
+            let thr = rng.uniform_range(0.0, 0.02);
+            let rot = rotation_only(&rb0, &b1);
+            let plane = t.cross(&rb0);
+            let pn = plane.norm();
+            let reference = if pn < 1e-12 {
+                rot
+            } else {
+                (b1.dot(&plane) / pn).abs().min(1.0).asin().min(rot)
+            };
+            assert_eq!(
+                is_inlier(&t, &rb0, &b1, rot, thr),
+                reference < thr,
+                "case {k}"
+            );
+            agree += (reference < thr) as usize;
+        }
+        assert!(agree > 1000 && agree < 19000, "{agree} inliers");
+    }
 
     #[test]
     fn finds_the_outliers() {
