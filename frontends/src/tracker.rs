@@ -77,9 +77,9 @@ impl Default for TrackerParams {
 /// - [`BackwardPass::FromStart`] (default) starts at the forward pass's start point and searches
 ///   only levels `0..=max_level`, as VINS-Mono's `flow_back` does (`calcOpticalFlowPyrLK` back
 ///   with `OPTFLOW_USE_INITIAL_FLOW`, the initial points being the forward start, and fewer
-///   levels than the forward pass). A consistent track's round trip then converges within
-///   one or two iterations on level 0, and the coarse level's template is not built at all:
-///   the backward pass costs about 60 % of the forward one (it was about 95 %). The kept tracks' positions are the
+///   levels than the forward pass). The coarse level's template and iterations are skipped
+///   (level 0 then takes about as many iterations as before, 2.5 on average in the estimator
+///   bench), so the backward pass costs about 60 % of the forward one (it was about 95 %). The kept tracks' positions are the
 ///   forward results either way; only borderline round trips near `fb_threshold_px` can be
 ///   decided differently from [`BackwardPass::Independent`].
 /// - [`BackwardPass::Independent`] starts at the inverse-gyro prediction of the forward result
