@@ -525,51 +525,54 @@ pub(crate) mod avx2 {
         }
     }
 
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn reflect(tex: &TexView, ln: &Lanes, pose: &RayPose) -> __m256 {
-        let (r, p) = (&pose.r, &pose.p);
-        let row = |a: f32, b: f32, c: f32| {
-            let m = _mm256_add_ps(
-                _mm256_mul_ps(_mm256_set1_ps(a), ln.bx),
-                _mm256_mul_ps(_mm256_set1_ps(b), ln.by),
-            );
-            _mm256_add_ps(m, _mm256_mul_ps(_mm256_set1_ps(c), ln.bz))
-        };
-        let dz = row(r[6], r[7], r[8]);
-        let dx = row(r[0], r[1], r[2]);
-        let dy = row(r[3], r[4], r[5]);
-        let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
-        let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
-        let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
-        let a = bilinear!(tex.data, &ln.l0, hx, hy);
-        let v = if ln.any_coarse {
-            let c = bilinear!(tex.data, &ln.l1, hx, hy);
-            let tri = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f));
-            _mm256_blendv_ps(a, tri, ln.coarse)
-        } else {
-            a
-        };
-        let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
-        let v = _mm256_blendv_ps(v, _mm256_set1_ps(tex.mean), miss);
-        if p[2] <= 0.0 {
-            _mm256_set1_ps(tex.mean)
-        } else {
-            v
-        }
+    /// Reflectance of the lanes at one pose (a macro, so that it is inlined into the pose
+    /// loops with the lane constants kept in registers where they fit).
+    macro_rules! reflect {
+        ($tex:expr, $ln:expr, $pose:expr) => {{
+            let (tex, ln, pose): (&TexView, &Lanes, &RayPose) = ($tex, $ln, $pose);
+            let (r, p) = (&pose.r, &pose.p);
+            let row = |a: f32, b: f32, c: f32| {
+                let m = _mm256_add_ps(
+                    _mm256_mul_ps(_mm256_set1_ps(a), ln.bx),
+                    _mm256_mul_ps(_mm256_set1_ps(b), ln.by),
+                );
+                _mm256_add_ps(m, _mm256_mul_ps(_mm256_set1_ps(c), ln.bz))
+            };
+            let dz = row(r[6], r[7], r[8]);
+            let dx = row(r[0], r[1], r[2]);
+            let dy = row(r[3], r[4], r[5]);
+            let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
+            let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
+            let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
+            let a = bilinear!(tex.data, &ln.l0, hx, hy);
+            let v = if ln.any_coarse {
+                let c = bilinear!(tex.data, &ln.l1, hx, hy);
+                let tri = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f));
+                _mm256_blendv_ps(a, tri, ln.coarse)
+            } else {
+                a
+            };
+            let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
+            let v = _mm256_blendv_ps(v, _mm256_set1_ps(tex.mean), miss);
+            if p[2] <= 0.0 {
+                _mm256_set1_ps(tex.mean)
+            } else {
+                v
+            }
+        }};
     }
 
     /// `fastmath::ln` and the rule of `lod_of`, lane by lane.
     #[target_feature(enable = "avx2")]
     pub fn lods(tex: &TexView, b: &[[f32; 3]], angle: &[f32], pose: &RayPose) -> [f32; LANES] {
-        let mut bt = Batch::default();
+        let (mut bx, mut by, mut bz) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
         let mut al = [0f32; LANES];
         for (i, (b, a)) in b.iter().zip(angle).enumerate() {
-            (bt.bx[i], bt.by[i], bt.bz[i]) = (b[0], b[1], b[2]);
+            (bx[i], by[i], bz[i]) = (b[0], b[1], b[2]);
             al[i] = *a;
         }
         let (r, p) = (&pose.r, &pose.p);
-        let (bx, by, bz) = (ld(&bt.bx), ld(&bt.by), ld(&bt.bz));
+        let (bx, by, bz) = (ld(&bx), ld(&by), ld(&bz));
         let dz = _mm256_add_ps(
             _mm256_add_ps(
                 _mm256_mul_ps(_mm256_set1_ps(r[6]), bx),
@@ -603,7 +606,7 @@ pub(crate) mod avx2 {
         let ln = lanes(bt);
         let mut acc = _mm256_setzero_ps();
         for p in poses {
-            acc = _mm256_add_ps(acc, reflect(tex, &ln, p));
+            acc = _mm256_add_ps(acc, reflect!(tex, &ln, p));
         }
         let mut out = [0f32; LANES];
         st(&mut out, acc);
@@ -677,7 +680,7 @@ pub(crate) mod avx2 {
         let (k_bw, f_max) = (_mm256_set1_ps(pr.k_bw), _mm256_set1_ps(pr.f_max));
         let one = _mm256_set1_ps(1.0);
         for (s, o) in steps.iter().zip(out.iter_mut()) {
-            let refl = reflect(tex, &ln, s.pose);
+            let refl = reflect!(tex, &ln, s.pose);
             let inten = _mm256_add_ps(_mm256_mul_ps(refl, env), dark);
             st(&mut o.inten, inten);
             st(&mut o.x, ln8(inten));

@@ -360,14 +360,26 @@ impl FrameCamera {
                     let poses = &pose_sets[needs[j * grid.ntx + i]];
                     let inv = 1.0 / poses.len() as f32;
                     for y in y0..y0 + th {
-                        // Runs of up to eight pixels of the tile's row share the poses.
+                        // The levels of detail of the tile's row first (independent runs of
+                        // divisions, which the core overlaps), then runs of up to eight pixels
+                        // that share the poses.
+                        let mut row_lod = [[0f32; LANES]; 64usize.div_ceil(LANES)];
+                        for (r, x) in row_lod.iter_mut().zip((x0..x0 + tw).step_by(LANES)) {
+                            let nl = (x0 + tw - x).min(LANES);
+                            let k = y * w + x;
+                            *r = lods(
+                                &view,
+                                &geom.bearings[k..k + nl],
+                                &geom.pixel_angle[k..k + nl],
+                                &pose_lod,
+                            );
+                        }
                         let mut x = x0;
                         while x < x0 + tw {
                             let nl = (x0 + tw - x).min(LANES);
                             let k = y * w + x;
-                            let (bs, als) =
-                                (&geom.bearings[k..k + nl], &geom.pixel_angle[k..k + nl]);
-                            let lod = lods(&view, bs, als, &pose_lod);
+                            let bs = &geom.bearings[k..k + nl];
+                            let lod = &row_lod[(x - x0) / LANES];
                             let mut bt = Batch::default();
                             for l in 0..nl {
                                 bt.set(&view, l, &bs[l], lod[l]);
