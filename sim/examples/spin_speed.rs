@@ -3,7 +3,8 @@
 //! span (ms),
 //! sampling ("adaptive" or "uniform"), "hover" to hover without a failure instead ("spin" keeps
 //! the failure), the event camera's `max_px_per_sample` (default 1). Prints wall and CPU time
-//! (the machine may be shared).
+//! (the machine may be shared), and the wall and CPU time of `Simulator::new` (texture, camera
+//! tables).
 use ftq_core::msg::SensorMsg;
 use ftq_sim::dynamics::{paper_primary_axis, relaxed_hover};
 use ftq_sim::world::TextureSpec;
@@ -37,7 +38,13 @@ fn main() {
     }
     let n = paper_primary_axis(&sc.dynamics.vehicle, 2, 0.15);
     let eq = relaxed_hover(&sc.dynamics, 2, n).expect("relaxed hover");
+    let (setup_wall, setup_cpu) = (std::time::Instant::now(), cpu_s());
     let mut sim = Simulator::new(&sc).expect("simulator");
+    println!(
+        "Simulator::new: wall {:.3} s, CPU {:.2} s",
+        setup_wall.elapsed().as_secs_f64(),
+        cpu_s() - setup_cpu
+    );
     let hover = args.get(3).map(|s| s.as_str()) == Some("hover");
     let u = if hover {
         [sc.dynamics.vehicle.hover_thrust_per_rotor(); 4]

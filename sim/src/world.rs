@@ -166,15 +166,19 @@ fn value_noise(seed: u64, oct: u64, cells: usize, u: f64, v: f64) -> f64 {
 /// Periodic value noise (a `cells x cells` lattice of [`hash2`] values over the unit torus,
 /// bilinear with smoothstep weights `s(t) = t^2 (3 - 2 t)`, so C1) evaluated at the texel centres
 /// `u = (x + 0.5) / size` of a `size x size` grid. The lattice values are hashed once into a table
-/// and each column's (and row's) two lattice indices and weight computed once, so a texel costs
-/// four table reads and the two-level blend, the same f64 operations in the same order as the
-/// pointwise definition (bit-identical; tested).
+/// and each column's (and row's) two lattice indices and weight computed once; a row is then
+/// evaluated cell by cell (the cell's lattice values read once), the same f64 operations in the
+/// same order as the pointwise definition (bit-identical; tested).
 struct GridNoise {
     cells: usize,
     /// `hash2(seed, oct, i, j)` at `[j * cells + i]`.
     table: Vec<f64>,
     /// Per grid index: lattice indices `i0`, `i0 + 1` (wrapped) and the smoothstep weight.
     axis: Vec<(usize, usize, f64)>,
+    /// The smoothstep weights of `axis` alone, and the runs of grid indices that share one
+    /// lattice cell: `(start, end, i0, i1)`.
+    weights: Vec<f64>,
+    runs: Vec<(usize, usize, usize, usize)>,
 }
 
 impl GridNoise {
@@ -200,8 +204,22 @@ impl GridNoise {
                     sx,
                 )
             })
-            .collect();
-        GridNoise { cells, table, axis }
+            .collect::<Vec<_>>();
+        let weights = axis.iter().map(|a| a.2).collect();
+        let mut runs: Vec<(usize, usize, usize, usize)> = Vec::new();
+        for (k, &(i0, i1, _)) in axis.iter().enumerate() {
+            match runs.last_mut() {
+                Some(r) if r.2 == i0 && r.1 == k => r.1 = k + 1,
+                _ => runs.push((k, k + 1, i0, i1)),
+            }
+        }
+        GridNoise {
+            cells,
+            table,
+            axis,
+            weights,
+            runs,
+        }
     }
 
     /// The noise along grid row `y`.
@@ -212,7 +230,7 @@ impl GridNoise {
             r0: &self.table[j0 * c..(j0 + 1) * c],
             r1: &self.table[j1 * c..(j1 + 1) * c],
             sy,
-            axis: &self.axis,
+            grid: self,
         }
     }
 }
@@ -222,19 +240,25 @@ struct GridRow<'a> {
     r0: &'a [f64],
     r1: &'a [f64],
     sy: f64,
-    axis: &'a [(usize, usize, f64)],
+    grid: &'a GridNoise,
 }
 
 impl GridRow<'_> {
-    /// The noise at grid column `x`.
+    /// `f(&mut out[x], noise(x, y))` along the row, cell by cell: a cell's four lattice values
+    /// and their differences `b - a`, `d - c` are read once, the loop over its texels is
+    /// straight-line arithmetic (vectorized).
     #[inline(always)]
-    fn at(&self, x: usize) -> f64 {
-        let (i0, i1, sx) = self.axis[x];
-        let (a, b) = (self.r0[i0], self.r0[i1]);
-        let (cc, d) = (self.r1[i0], self.r1[i1]);
-        let top = a + (b - a) * sx;
-        let bot = cc + (d - cc) * sx;
-        top + (bot - top) * self.sy
+    fn apply(&self, out: &mut [f64], f: impl Fn(&mut f64, f64)) {
+        let sy = self.sy;
+        for &(s, e, i0, i1) in &self.grid.runs {
+            let (a, c) = (self.r0[i0], self.r1[i0]);
+            let (da, dc) = (self.r0[i1] - a, self.r1[i1] - c);
+            for (o, &sx) in out[s..e].iter_mut().zip(&self.grid.weights[s..e]) {
+                let top = a + da * sx;
+                let bot = c + dc * sx;
+                f(o, top + (bot - top) * sy);
+            }
+        }
     }
 }
 
@@ -352,16 +376,20 @@ impl Texture {
         {
             use rayon::prelude::*;
             data.par_chunks_mut(size).enumerate().for_each(|(y, row)| {
-                let rows: Vec<GridRow<'_>> = lattices.iter().map(|g| g.row(y)).collect();
-                for (x, out) in row.iter_mut().enumerate() {
-                    let mut n = 0.0;
-                    for (r, &a) in rows[..n_oct].iter().zip(&amp) {
-                        n += a * r.at(x);
-                    }
+                // The octaves summed in order (n = 0 + a_0 v_0 + a_1 v_1 + ...), the two patch
+                // lattices m = v_1000 + 0.5 v_1001, a row at a time.
+                let (mut n, mut m) = (vec![0f64; size], vec![0f64; size]);
+                for (g, &a) in lattices[..n_oct].iter().zip(&amp) {
+                    g.row(y).apply(&mut n, |o, v| *o += a * v);
+                }
+                lattices[n_oct].row(y).apply(&mut m, |o, v| *o = v);
+                lattices[n_oct + 1]
+                    .row(y)
+                    .apply(&mut m, |o, v| *o += 0.5 * v);
+                for ((out, &n), &m) in row.iter_mut().zip(&n).zip(&m) {
                     let n = n / norm_sqrt;
                     // Sharp-edged patches: a threshold of mid-scale noise, with an edge one
                     // texel wide (resolved by the mip pyramid).
-                    let m = rows[n_oct].at(x) + 0.5 * rows[n_oct + 1].at(x);
                     let patch = (m * 40.0).tanh();
                     *out = (1.1 * n + 0.45 * patch) as f32;
                 }
@@ -691,13 +719,14 @@ mod tests {
     fn grid_noise_is_the_pointwise_value_noise() {
         for (cells, size) in [(4, 64), (34, 256), (68, 256), (3, 100), (128, 256)] {
             let g = GridNoise::new(11, 5, cells, size);
+            let mut got = vec![f64::NAN; size];
             for y in 0..size {
-                let r = g.row(y);
+                g.row(y).apply(&mut got, |o, v| *o = v);
                 let v = (y as f64 + 0.5) / size as f64;
-                for x in 0..size {
+                for (x, got) in got.iter().enumerate() {
                     let u = (x as f64 + 0.5) / size as f64;
                     let want = value_noise(11, 5, cells, u, v);
-                    assert_eq!(r.at(x).to_bits(), want.to_bits(), "{cells} {size} {x} {y}");
+                    assert_eq!(got.to_bits(), want.to_bits(), "{cells} {size} {x} {y}");
                 }
             }
         }
