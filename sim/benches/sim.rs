@@ -12,6 +12,9 @@
 //! - `events_spin_100ms_uniform_baseline`: the same with the previous default schedule (uniform,
 //!   0.5 px per sample), the baseline of the speed-up in the same run.
 //!
+//! - `texture_build_2048`, `simulator_new_cached_texture`: start-up, the default texture built
+//!   from scratch and a further `Simulator::new` with the same ground (texture from the cache).
+//!
 //! Run: `cargo bench -p ftq-sim --bench sim`.
 
 use divan::Bencher;
@@ -85,6 +88,22 @@ fn fly(sim: &mut Simulator, u: [f64; 4], span_ns: i64) -> usize {
         }
     }
     events
+}
+
+/// Start-up: the default procedural ground texture built from scratch (no cache), the cost the
+/// first `Simulator::new` of a process pays.
+#[divan::bench(sample_count = 3)]
+fn texture_build_2048(b: Bencher) {
+    b.bench_local(|| ftq_sim::world::Texture::procedural(1, 2048, 0.005, 0.16).expect("texture"));
+}
+
+/// Start-up of a further simulator with the same ground in the same process (texture from the
+/// cache; the camera tables are built again).
+#[divan::bench(sample_count = 3)]
+fn simulator_new_cached_texture(b: Bencher) {
+    let sc = scenario(CameraChoice::Frames);
+    Simulator::new(&sc).expect("warm the cache");
+    b.bench_local(|| Simulator::new(&sc).expect("sim"));
 }
 
 #[divan::bench(sample_count = 5)]

@@ -141,27 +141,41 @@ impl CameraGeometry {
         let model = AnyCamera::from_info(info).map_err(|e| invalid("camera", e.to_string()))?;
         let extrinsic = Extrinsic::from_info(info).map_err(|e| invalid("camera", e.to_string()))?;
         let (w, h) = (info.width as usize, info.height as usize);
-        let un = |u: f64, v: f64| model.unproject(&Vector2::new(u, v));
+        // Unit bearings at pixel centres and at the half-pixel points around them. The point
+        // `u + 0.5` of pixel `x` is the point `u - 0.5` of pixel `x + 1` (exact in f64), and
+        // likewise in `v`, so each half-pixel point is unprojected once (three unprojections
+        // per pixel instead of five, the same values); rows in parallel.
+        let un = |u: f64, v: f64| model.unproject(&Vector2::new(u, v)).map(|b| b.normalize());
+        use rayon::prelude::*;
+        // `half_v[k][x]`: pixel column `x` at `v = k - 0.5`, k in 0..=h.
+        let half_v: Vec<Vec<Option<Vector3<f64>>>> = (0..=h)
+            .into_par_iter()
+            .map(|k| (0..w).map(|x| un(x as f64, k as f64 - 0.5)).collect())
+            .collect();
         let mut bearings = vec![[0f32; 3]; w * h];
         let mut pixel_angle = vec![0f32; w * h];
-        for y in 0..h {
-            for x in 0..w {
-                let (u, v) = (x as f64, y as f64);
-                if let Some(b) = un(u, v) {
-                    let b = b.normalize();
-                    bearings[y * w + x] = [b.x as f32, b.y as f32, b.z as f32];
-                    let du = match (un(u + 0.5, v), un(u - 0.5, v)) {
-                        (Some(a), Some(c)) => (a.normalize() - c.normalize()).norm(),
-                        _ => 0.0,
-                    };
-                    let dv = match (un(u, v + 0.5), un(u, v - 0.5)) {
-                        (Some(a), Some(c)) => (a.normalize() - c.normalize()).norm(),
-                        _ => 0.0,
-                    };
-                    pixel_angle[y * w + x] = (du * dv).sqrt() as f32;
+        bearings
+            .par_chunks_mut(w)
+            .zip(pixel_angle.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, (brow, arow))| {
+                let v = y as f64;
+                // `half_u[k]`: `u = k - 0.5` on this row, k in 0..=w.
+                let half_u: Vec<Option<Vector3<f64>>> =
+                    (0..=w).map(|k| un(k as f64 - 0.5, v)).collect();
+                let diff = |a: &Option<Vector3<f64>>, c: &Option<Vector3<f64>>| match (a, c) {
+                    (Some(a), Some(c)) => (a - c).norm(),
+                    _ => 0.0,
+                };
+                for x in 0..w {
+                    if let Some(b) = un(x as f64, v) {
+                        brow[x] = [b.x as f32, b.y as f32, b.z as f32];
+                        let du = diff(&half_u[x + 1], &half_u[x]);
+                        let dv = diff(&half_v[y + 1][x], &half_v[y][x]);
+                        arow[x] = (du * dv).sqrt() as f32;
+                    }
                 }
-            }
-        }
+            });
         if bearings.iter().all(|b| b[2] == 0.0) {
             return Err(invalid("camera", "no pixel can be unprojected"));
         }
@@ -469,6 +483,38 @@ pub fn reflectance(b: &[f32; 3], lod: f32, pose: &RayPose, texture: &Texture) ->
 mod tests {
     use super::*;
     use ftq_core::camera::reference_frame_camera;
+
+    #[test]
+    fn bearing_table_is_the_pointwise_unprojection() {
+        // The shared half-pixel points give the bits of five unprojections per pixel.
+        for info in [
+            reference_frame_camera(),
+            ftq_core::camera::reference_event_camera(),
+        ] {
+            let g = CameraGeometry::new(&info).unwrap();
+            let un = |u: f64, v: f64| g.model.unproject(&Vector2::new(u, v));
+            let w = g.width();
+            for k in (0..g.bearings.len()).step_by(7) {
+                let (u, v) = ((k % w) as f64, (k / w) as f64);
+                let Some(b) = un(u, v) else {
+                    assert_eq!(g.bearings[k], [0.0; 3]);
+                    continue;
+                };
+                let b = b.normalize();
+                assert_eq!(g.bearings[k], [b.x as f32, b.y as f32, b.z as f32]);
+                let d = |a: Option<Vector3<f64>>, c: Option<Vector3<f64>>| match (a, c) {
+                    (Some(a), Some(c)) => (a.normalize() - c.normalize()).norm(),
+                    _ => 0.0,
+                };
+                let du = d(un(u + 0.5, v), un(u - 0.5, v));
+                let dv = d(un(u, v + 0.5), un(u, v - 0.5));
+                assert_eq!(
+                    g.pixel_angle[k].to_bits(),
+                    ((du * dv).sqrt() as f32).to_bits()
+                );
+            }
+        }
+    }
 
     #[test]
     fn bearing_table_hits_the_ground_below() {
