@@ -8,16 +8,19 @@
 //! - [`ape`]: absolute trajectory error (translation, rotation angle);
 //! - [`rpe`]: relative pose error per frame delta or travelled distance (evo), and relative error
 //!   over sub-trajectory lengths (rpg_trajectory_evaluation);
+//! - [`scale`]: the local metric scale (Sim(3) over short windows, blind to slow yaw drift);
 //! - [`evaluate`]: the whole evaluation behind `ftq eval`.
 
 pub mod align;
 pub mod ape;
 pub mod associate;
 pub mod rpe;
+pub mod scale;
 pub mod stats;
 
 pub use align::{AlignMethod, Alignment, align};
 pub use associate::{AssocMethod, associate};
+pub use scale::{LocalScale, LocalScaleOptions, local_scale};
 pub use stats::Stats;
 
 use crate::traj_files::Trajectory;

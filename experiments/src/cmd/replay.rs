@@ -6,7 +6,9 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use ftq_core::msg::Streams;
-use ftq_data::metrics::{AlignMethod, EvalOptions, evaluate};
+use ftq_data::metrics::{
+    AlignMethod, AssocMethod, EvalOptions, LocalScaleOptions, associate, evaluate, local_scale,
+};
 use ftq_data::traj_files::Trajectory;
 use ftq_estimator::replay::{ReplayOptions, replay};
 use ftq_estimator::{EstimatorConfig, FrontendKind};
@@ -32,7 +34,7 @@ pub struct ReplayArgs {
     /// Do not initialize the estimator from the first ground-truth pose.
     #[arg(long)]
     pub no_gt_init: bool,
-    /// Print one JSON object (ate_m, sim3_scale, yaw_err_deg, frames, tracking_losses, wall_s, ...).
+    /// Print one JSON object (ate_m, local_scale, sim3_scale, yaw_err_deg, frames, tracking_losses, wall_s, ...).
     #[arg(long)]
     pub json: bool,
 }
@@ -146,7 +148,8 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         }
     };
     let ate = eval.as_ref().map(|e| e.ate_trans.rmse);
-    // Scale drift: the scale of the Sim(3) alignment (1 = metric scale right).
+    // The scale of one Sim(3) alignment over the whole log (as evo reports it; slow yaw drift
+    // reads as scale here), and the local metric scale (median Sim(3) scale over 10 s windows).
     let sim3_scale = (!gt.is_empty())
         .then(|| {
             let o = EvalOptions {
@@ -157,11 +160,19 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             evaluate(&gt, &est_traj, &o).ok().map(|e| e.scale)
         })
         .flatten();
+    let local = {
+        let (ir, ie) = associate(&gt.t, &est_traj.t, 0.01, AssocMethod::Nearest);
+        let t: Vec<f64> = ir.iter().map(|&i| gt.t[i]).collect();
+        let pe: Vec<_> = ie.iter().map(|&i| est_traj.p[i]).collect();
+        let pt: Vec<_> = ir.iter().map(|&i| gt.p[i]).collect();
+        local_scale(&t, &pe, &pt, &LocalScaleOptions::default()).ok()
+    };
     let score = rep.score;
     let vt = rep.vio_timings.unwrap_or_default();
     let out = serde_json::json!({
         "ate_m": ate,
         "sim3_scale": sim3_scale,
+        "local_scale": local.map(|l| l.median),
         "yaw_err_deg": score.map(|s| s.yaw_err_deg),
         "yaw_err_max_deg": score.map(|s| s.yaw_err_max_deg),
         "tilt_err_deg": score.map(|s| s.tilt_err_deg),
@@ -186,11 +197,16 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             Some(x) => println!("ATE (position + yaw aligned): {x:.4} m"),
             None => println!("no ground truth in the log: no ATE"),
         }
-        if let Some(k) = sim3_scale {
+        if let Some(l) = local {
             println!(
-                "scale (Sim(3) alignment): {k:.4} ({:+.2} %)",
-                100.0 * (k - 1.0)
+                "local scale (median Sim(3) over {} 10 s windows): {:.4} ({:+.2} %)",
+                l.windows,
+                l.median,
+                100.0 * (l.median - 1.0)
             );
+        }
+        if let Some(k) = sim3_scale {
+            println!("whole-log Sim(3) scale (slow yaw drift reads as scale): {k:.4}");
         }
         if let Some(s) = score {
             println!(

@@ -4,7 +4,9 @@
 //! 1. Shared datasets: logs of the square flight (motion makes the scale observable) are recorded once per camera and seed (the controller
 //!    on the true state, as `ftq record` does) into `datasets/`, and reused by every setting.
 //! 2. Open loop: each log is replayed through the estimator under each setting; ATE (4-DoF
-//!    aligned), unaligned position error and the Sim(3) scale error |s - 1| are reported.
+//!    aligned), unaligned position error and the scale error |s - 1| are reported, with `s` the
+//!    local metric scale (median Sim(3) scale over 10 s windows, `ftq_data::metrics::scale`: a
+//!    single fit over the whole log would read the estimate's slow yaw drift as scale).
 //! 3. Closed loop: the same settings fly the square with the onboard estimator in the loop.
 //!
 //! A setting is a list of estimator-config overrides (`dotted.key = json value`), applied to the
@@ -16,7 +18,7 @@ use crate::flight::{EstimatorMode, FlightOptions, fly};
 use crate::scenarios;
 use crate::sweep::{CellResult, Experiment, write_atomic};
 use anyhow::{Context, Result, bail};
-use ftq_data::metrics::align::umeyama;
+use ftq_data::metrics::{LocalScaleOptions, local_scale};
 use ftq_estimator::EstimatorConfig;
 use ftq_estimator::replay::{ReplayOptions, gt_at, replay};
 use ftq_sim::scenario::CameraChoice;
@@ -233,7 +235,7 @@ impl Experiment for AblateRange {
             o.estimator = EstimatorMode::Onboard;
             o.estimator_config = cfg;
             let (s, rec) = fly(&o)?;
-            let scale = sim3_scale_error(&rec.p_est, &rec.p_true);
+            let scale = scale_error(&rec.t_s, &rec.p_est, &rec.p_true);
             return Ok(Row {
                 error_m: s.rmse_m,
                 unaligned_m: s.ate_m,
@@ -259,9 +261,10 @@ impl Experiment for AblateRange {
         let score = rep
             .score
             .context("the log has no ground truth to score against")?;
-        let (mut pe, mut pt) = (Vec::new(), Vec::new());
+        let (mut t, mut pe, mut pt) = (Vec::new(), Vec::new(), Vec::new());
         for s in rep.trajectory.iter().step_by(10) {
             if let Some((p, _)) = gt_at(&streams.ground_truth, s.t_ns) {
+                t.push(ftq_core::time::ns_to_s(s.t_ns));
                 pe.push(s.p_BinW);
                 pt.push(p);
             }
@@ -269,7 +272,7 @@ impl Experiment for AblateRange {
         Ok(Row {
             error_m: score.ate_m,
             unaligned_m: score.ate_unaligned_m,
-            scale_error: sim3_scale_error(&pe, &pt),
+            scale_error: scale_error(&t, &pe, &pt),
             crashed: false,
             tracking_losses: rep.stats.tracking_losses,
         })
@@ -335,7 +338,9 @@ impl Experiment for AblateRange {
         }
         let md = format!(
             "# Range-factor ablation\n\n`replay`: open loop on the shared recorded logs (error = ATE after position+yaw alignment); \
-             `closed_loop`: the onboard estimator in the loop (error = position RMSE to the setpoint).\n\n{}",
+             `closed_loop`: the onboard estimator in the loop (error = position RMSE to the setpoint). \
+             Scale error: |s - 1| for the estimate's local metric scale s (median Sim(3) scale over 10 s windows; \
+             one fit over the whole log would read the slow yaw drift as scale).\n\n{}",
             markdown_table(&header, &rows)
         );
         write_atomic(&dir.join("ablate_range.md"), md.as_bytes())?;
@@ -346,10 +351,15 @@ impl Experiment for AblateRange {
     }
 }
 
-/// |s - 1| of the Sim(3) Umeyama alignment of `est` onto `truth` (NaN when too short).
-pub fn sim3_scale_error(est: &[nalgebra::Vector3<f64>], truth: &[nalgebra::Vector3<f64>]) -> f64 {
-    match umeyama(est, truth, true) {
-        Ok(a) => (a.scale - 1.0).abs(),
+/// `|s - 1|` for the local metric scale `s` of the estimate (median Sim(3) scale over 10 s
+/// windows, see `ftq_data::metrics::scale`); NaN when no window moved enough to measure it.
+pub fn scale_error(
+    t: &[f64],
+    est: &[nalgebra::Vector3<f64>],
+    truth: &[nalgebra::Vector3<f64>],
+) -> f64 {
+    match local_scale(t, est, truth, &LocalScaleOptions::default()) {
+        Ok(s) => (s.median - 1.0).abs(),
         Err(_) => f64::NAN,
     }
 }
