@@ -50,6 +50,20 @@ pub struct TexView<'a> {
     texel: f32,
     /// The coarsest level (the level of detail of rays that miss the ground).
     pub sky: f32,
+    /// The level constants as tables of 16 entries (scale, width, x mask, y mask, offset), for
+    /// the AVX2 batch set-up of [`blur_sum_lods`]; `None` for textures of more than 16 levels.
+    tables: Option<LevelTables>,
+}
+
+/// Per-level constants, one array per constant, padded to 16 levels.
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+struct LevelTables {
+    s: [f32; 16],
+    w: [i32; 16],
+    wm: [i32; 16],
+    hm: [i32; 16],
+    off: [i32; 16],
 }
 
 impl<'a> TexView<'a> {
@@ -69,9 +83,23 @@ impl<'a> TexView<'a> {
                     off as i32,
                 )
             })
-            .collect();
+            .collect::<Vec<(f32, i32, i32, i32, i32)>>();
+        let tables = (levels.len() <= 16).then(|| {
+            let mut t = LevelTables {
+                s: [0.0; 16],
+                w: [0; 16],
+                wm: [0; 16],
+                hm: [0; 16],
+                off: [0; 16],
+            };
+            for (l, &(s, w, wm, hm, off)) in levels.iter().enumerate() {
+                (t.s[l], t.w[l], t.wm[l], t.hm[l], t.off[l]) = (s, w, wm, hm, off);
+            }
+            t
+        });
         TexView {
             data,
+            tables,
             levels,
             mean: tex.mean() as f32,
             texel: tex.texel_m() as f32,
@@ -250,6 +278,29 @@ pub fn blur_sum(tex: &TexView, bt: &Batch, poses: &[RayPose]) -> [f32; LANES] {
         return unsafe { avx2::blur(tex, bt, poses) };
     }
     blur_generic(tex, bt, poses)
+}
+
+/// [`blur_sum`] of the eight lanes that [`Batch::set`] would set from bearings `b` (all eight)
+/// and levels of detail `lod`, with the batch set up in AVX2 registers (the same level choice,
+/// the same constants, so the same sums bit for bit; tested).
+pub fn blur_sum_lods(
+    tex: &TexView,
+    b: &[[f32; 3]; LANES],
+    lod: &[f32; LANES],
+    poses: &[RayPose],
+) -> [f32; LANES] {
+    #[cfg(target_arch = "x86_64")]
+    if use_avx2() {
+        if let Some(t) = &tex.tables {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { avx2::blur_lods(tex, t, b, lod, poses) };
+        }
+    }
+    let mut bt = Batch::default();
+    for l in 0..LANES {
+        bt.set(tex, l, &b[l], lod[l]);
+    }
+    blur_sum(tex, &bt, poses)
 }
 
 /// One sample interval of the event camera: pose, length and the low-pass factors at the
@@ -613,6 +664,97 @@ pub(crate) mod avx2 {
         out
     }
 
+    /// `table[idx]` per lane for a 16-entry table (two in-register permutes and a blend).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lookup16(table: &[f32; 16], idx: __m256i) -> __m256 {
+        // SAFETY: 16 f32 (two loads of eight).
+        let (lo, hi) = unsafe {
+            (
+                _mm256_loadu_ps(table.as_ptr()),
+                _mm256_loadu_ps(table.as_ptr().add(8)),
+            )
+        };
+        let upper = _mm256_castsi256_ps(_mm256_cmpgt_epi32(idx, _mm256_set1_epi32(7)));
+        _mm256_blendv_ps(
+            _mm256_permutevar8x32_ps(lo, idx),
+            _mm256_permutevar8x32_ps(hi, idx),
+            upper,
+        )
+    }
+
+    /// [`lookup16`] of an i32 table.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lookup16i(table: &[i32; 16], idx: __m256i) -> __m256i {
+        // SAFETY: `[i32; 16]` and `[f32; 16]` have the same size and alignment; the lanes are
+        // moved as bits.
+        let t: &[f32; 16] = unsafe { &*(table as *const [i32; 16] as *const [f32; 16]) };
+        _mm256_castps_si256(lookup16(t, idx))
+    }
+
+    /// The constants of the levels `l` (per lane).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn level_of(t: &LevelTables, l: __m256i) -> Level {
+        Level {
+            s: lookup16(&t.s, l),
+            w: lookup16i(&t.w, l),
+            wm: lookup16i(&t.wm, l),
+            hm: lookup16i(&t.hm, l),
+            off: lookup16i(&t.off, l),
+        }
+    }
+
+    /// AVX2 build of [`super::blur_sum_lods`]: `Batch::set`'s level choice in registers, then
+    /// the pose loop of `blur`.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn blur_lods(
+        tex: &TexView,
+        t: &LevelTables,
+        b: &[[f32; 3]; LANES],
+        lod: &[f32; LANES],
+        poses: &[RayPose],
+    ) -> [f32; LANES] {
+        let (mut bx, mut by, mut bz) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+        for (i, b) in b.iter().enumerate() {
+            (bx[i], by[i], bz[i]) = (b[0], b[1], b[2]);
+        }
+        let lod = ld(lod);
+        let n = _mm256_set1_epi32(tex.levels.len() as i32);
+        let one = _mm256_set1_epi32(1);
+        // l0 = max(floor(lod), 0); f = lod - l0; l0 = min(l0, n - 1) (the order of `set`).
+        let l0 = _mm256_max_epi32(floor_i(lod), _mm256_setzero_si256());
+        let f = _mm256_sub_ps(lod, _mm256_cvtepi32_ps(l0));
+        let nm1 = _mm256_sub_epi32(n, one);
+        let l0 = _mm256_min_epi32(l0, nm1);
+        // coarse = !(f <= 1e-3 || l0 + 1 >= n)
+        let flat = _mm256_cmp_ps::<_CMP_LE_OQ>(f, _mm256_set1_ps(1e-3));
+        let top = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_add_epi32(l0, one), nm1));
+        let coarse = _mm256_xor_ps(
+            _mm256_or_ps(flat, top),
+            _mm256_castsi256_ps(_mm256_set1_epi32(-1)),
+        );
+        let l1 = _mm256_min_epi32(_mm256_add_epi32(l0, one), nm1);
+        let ln = Lanes {
+            bx: ld(&bx),
+            by: ld(&by),
+            bz: ld(&bz),
+            l0: level_of(t, l0),
+            l1: level_of(t, l1),
+            f,
+            coarse,
+            any_coarse: _mm256_movemask_ps(coarse) != 0,
+        };
+        let mut acc = _mm256_setzero_ps();
+        for p in poses {
+            acc = _mm256_add_ps(acc, reflect!(tex, &ln, p));
+        }
+        let mut out = [0f32; LANES];
+        st(&mut out, acc);
+        out
+    }
+
     /// `fastmath::ln`.
     #[inline]
     #[target_feature(enable = "avx2")]
@@ -814,6 +956,22 @@ mod tests {
             }
             assert_eq!(acc.to_bits(), sums[0][i].to_bits(), "lane {i}");
             assert_eq!(acc.to_bits(), sums[1][i].to_bits(), "lane {i} (dispatched)");
+        }
+        // The batch set up in registers: the same sums, also for levels past the top and below 0.
+        let b8: [[f32; 3]; LANES] = std::array::from_fn(|i| lanes[i].0);
+        for lod in [
+            std::array::from_fn(|i| lanes[i].1),
+            [8.5, 9.7, -0.3, 0.001, 0.0011, 7.0, 7.5, 100.0],
+        ] {
+            let mut bt = Batch::default();
+            for i in 0..LANES {
+                bt.set(&view, i, &b8[i], lod[i]);
+            }
+            let want = blur_generic(&view, &bt, &poses).map(f32::to_bits);
+            assert_eq!(
+                blur_sum_lods(&view, &b8, &lod, &poses).map(f32::to_bits),
+                want
+            );
         }
         // Event-camera input, bright and dark (the cut-off below its maximum).
         for env in [500.0, 0.5] {

@@ -59,7 +59,7 @@
 //! T_min, T_max)` and `G = clamp(P / T, 1, G_max)`: exposure first, gain only once the exposure
 //! is capped (the usual machine-vision AE policy).
 
-use crate::batch::{Batch, LANES, TexView, blur_sum, lods};
+use crate::batch::{Batch, LANES, TexView, blur_sum, blur_sum_lods, lods};
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::normal::fill_normals;
 use crate::render::{CameraGeometry, PoseHistory, RayPose, Sampling, TileGrid};
@@ -380,11 +380,16 @@ impl FrameCamera {
                             let k = y * w + x;
                             let bs = &geom.bearings[k..k + nl];
                             let lod = &row_lod[(x - x0) / LANES];
-                            let mut bt = Batch::default();
-                            for l in 0..nl {
-                                bt.set(&view, l, &bs[l], lod[l]);
-                            }
-                            let acc = blur_sum(&view, &bt, poses);
+                            let acc = if let Ok(b8) = <&[[f32; 3]; LANES]>::try_from(bs) {
+                                // A full run: the batch is set up in registers.
+                                blur_sum_lods(&view, b8, lod, poses)
+                            } else {
+                                let mut bt = Batch::default();
+                                for l in 0..nl {
+                                    bt.set(&view, l, &bs[l], lod[l]);
+                                }
+                                blur_sum(&view, &bt, poses)
+                            };
                             for l in 0..nl {
                                 rows[(y - y0) * w + x + l] = acc[l] * inv;
                             }
