@@ -397,6 +397,38 @@ pub fn log_samples(
     log_generic(tex, bt, pr, steps, out)
 }
 
+/// [`log_samples`] of the eight lanes that [`Batch::set`] (or, with `nearest`,
+/// [`Batch::set_nearest`]) would set from bearings `b` (all eight) and levels of detail `lod`,
+/// with the batch set up in AVX2 registers (the same inputs bit for bit; tested).
+pub fn log_samples_lods(
+    tex: &TexView,
+    b: &[[f32; 3]; LANES],
+    lod: &[f32; LANES],
+    nearest: bool,
+    pr: &Photoreceptor,
+    steps: &[LogStep],
+    out: &mut [LogSample],
+) {
+    // `set_nearest`'s rounding to a whole level.
+    let lod = if nearest {
+        lod.map(|l| fastmath::floor_i(l + 0.5).max(0) as f32)
+    } else {
+        *lod
+    };
+    #[cfg(target_arch = "x86_64")]
+    if use_avx2() {
+        if let Some(t) = &tex.tables {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { avx2::log_lods(tex, t, b, &lod, pr, steps, out) };
+        }
+    }
+    let mut bt = Batch::default();
+    for l in 0..LANES {
+        bt.set(tex, l, &b[l], lod[l]);
+    }
+    log_samples(tex, &bt, pr, steps, out)
+}
+
 /// The same kernels in AVX2 intrinsics, operation for operation, and the lane load / store
 /// helpers the other AVX2 kernels of the crate (`event_pixel`) share.
 #[cfg(target_arch = "x86_64")]
@@ -706,16 +738,16 @@ pub(crate) mod avx2 {
         }
     }
 
-    /// AVX2 build of [`super::blur_sum_lods`]: `Batch::set`'s level choice in registers, then
-    /// the pose loop of `blur`.
+    /// The lanes that `Batch::set` would set from `b` and `lod`, `set`'s level choice in
+    /// registers.
+    #[inline]
     #[target_feature(enable = "avx2")]
-    pub(super) fn blur_lods(
+    fn lanes_from_lods(
         tex: &TexView,
         t: &LevelTables,
         b: &[[f32; 3]; LANES],
         lod: &[f32; LANES],
-        poses: &[RayPose],
-    ) -> [f32; LANES] {
+    ) -> Lanes {
         let (mut bx, mut by, mut bz) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
         for (i, b) in b.iter().enumerate() {
             (bx[i], by[i], bz[i]) = (b[0], b[1], b[2]);
@@ -736,7 +768,7 @@ pub(crate) mod avx2 {
             _mm256_castsi256_ps(_mm256_set1_epi32(-1)),
         );
         let l1 = _mm256_min_epi32(_mm256_add_epi32(l0, one), nm1);
-        let ln = Lanes {
+        Lanes {
             bx: ld(&bx),
             by: ld(&by),
             bz: ld(&bz),
@@ -745,7 +777,20 @@ pub(crate) mod avx2 {
             f,
             coarse,
             any_coarse: _mm256_movemask_ps(coarse) != 0,
-        };
+        }
+    }
+
+    /// AVX2 build of [`super::blur_sum_lods`]: the lanes set up in registers, then the pose
+    /// loop of `blur`.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn blur_lods(
+        tex: &TexView,
+        t: &LevelTables,
+        b: &[[f32; 3]; LANES],
+        lod: &[f32; LANES],
+        poses: &[RayPose],
+    ) -> [f32; LANES] {
+        let ln = lanes_from_lods(tex, t, b, lod);
         let mut acc = _mm256_setzero_ps();
         for p in poses {
             acc = _mm256_add_ps(acc, reflect!(tex, &ln, p));
@@ -817,12 +862,37 @@ pub(crate) mod avx2 {
         steps: &[LogStep],
         out: &mut [LogSample],
     ) {
-        let ln = lanes(bt);
+        log_lanes(tex, &lanes(bt), pr, steps, out)
+    }
+
+    /// AVX2 build of [`super::log_samples_lods`].
+    #[target_feature(enable = "avx2")]
+    pub(super) fn log_lods(
+        tex: &TexView,
+        t: &LevelTables,
+        b: &[[f32; 3]; LANES],
+        lod: &[f32; LANES],
+        pr: &Photoreceptor,
+        steps: &[LogStep],
+        out: &mut [LogSample],
+    ) {
+        log_lanes(tex, &lanes_from_lods(tex, t, b, lod), pr, steps, out)
+    }
+
+    /// The pose loop of `log` for lanes in registers.
+    #[target_feature(enable = "avx2")]
+    fn log_lanes(
+        tex: &TexView,
+        ln: &Lanes,
+        pr: &Photoreceptor,
+        steps: &[LogStep],
+        out: &mut [LogSample],
+    ) {
         let (env, dark) = (_mm256_set1_ps(pr.env), _mm256_set1_ps(pr.dark));
         let (k_bw, f_max) = (_mm256_set1_ps(pr.k_bw), _mm256_set1_ps(pr.f_max));
         let one = _mm256_set1_ps(1.0);
         for (s, o) in steps.iter().zip(out.iter_mut()) {
-            let refl = reflect!(tex, &ln, s.pose);
+            let refl = reflect!(tex, ln, s.pose);
             let inten = _mm256_add_ps(_mm256_mul_ps(refl, env), dark);
             st(&mut o.inten, inten);
             st(&mut o.x, ln8(inten));
@@ -999,6 +1069,28 @@ mod tests {
             let mut b = a.clone();
             log_generic(&view, &bt, &pr, &steps, &mut a);
             log_samples(&view, &bt, &pr, &steps, &mut b);
+            // The batch set up in registers, with both level rules.
+            let b8: [[f32; 3]; LANES] = std::array::from_fn(|i| lanes[i].0);
+            let lod8: [f32; LANES] = std::array::from_fn(|i| lanes[i].1);
+            for nearest in [false, true] {
+                let mut bn = Batch::default();
+                for i in 0..LANES {
+                    if nearest {
+                        bn.set_nearest(&view, i, &b8[i], lod8[i]);
+                    } else {
+                        bn.set(&view, i, &b8[i], lod8[i]);
+                    }
+                }
+                let mut want = vec![LogSample::default(); steps.len()];
+                let mut got = want.clone();
+                log_generic(&view, &bn, &pr, &steps, &mut want);
+                log_samples_lods(&view, &b8, &lod8, nearest, &pr, &steps, &mut got);
+                for (w, g) in want.iter().zip(&got) {
+                    for (x, y) in [(w.inten, g.inten), (w.x, g.x), (w.e, g.e), (w.g, g.g)] {
+                        assert_eq!(x.map(f32::to_bits), y.map(f32::to_bits), "{nearest}");
+                    }
+                }
+            }
             for (k, st) in steps.iter().enumerate() {
                 for i in 0..LANES {
                     let inten = one(i, st.pose) * env + 0.01;

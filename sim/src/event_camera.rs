@@ -99,7 +99,8 @@
 //! | `trilinear` | false | one mip level per pixel and packet (see above): +0.5 % events against the trilinear reads, ~12 % less CPU |
 
 use crate::batch::{
-    Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, lods, log_samples, lowpass_factors,
+    Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, lods, log_samples, log_samples_lods,
+    lowpass_factors,
 };
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::event_pixel::{Interval, Pixel, PixelConsts, TileOut, run_lanes};
@@ -569,15 +570,20 @@ impl EventCamera {
                     let k0 = r * tw + x0;
                     let (bs, als) = (&tile.bearings[k0..k0 + nl], &tile.angles[k0..k0 + nl]);
                     let lod = lods(&view, bs, als, &pose_lod);
-                    let mut bt = Batch::default();
-                    for l in 0..nl {
-                        if trilinear {
-                            bt.set(&view, l, &bs[l], lod[l]);
-                        } else {
-                            bt.set_nearest(&view, l, &bs[l], lod[l]);
+                    if let Ok(b8) = <&[[f32; 3]; LANES]>::try_from(bs) {
+                        // A full run: the batch is set up in registers.
+                        log_samples_lods(&view, b8, &lod, !trilinear, &photo, &steps, &mut input);
+                    } else {
+                        let mut bt = Batch::default();
+                        for l in 0..nl {
+                            if trilinear {
+                                bt.set(&view, l, &bs[l], lod[l]);
+                            } else {
+                                bt.set_nearest(&view, l, &bs[l], lod[l]);
+                            }
                         }
+                        log_samples(&view, &bt, &photo, &steps, &mut input);
                     }
-                    log_samples(&view, &bt, &photo, &steps, &mut input);
                     run_lanes(
                         &mut tile.pixels[k0..k0 + nl],
                         &ivs,
