@@ -14,6 +14,9 @@
 //! per pixel from one pose of the packet or exposure), so the two mip levels of its trilinear
 //! filter, their scales and their offsets in the texture's single buffer are set up once
 //! ([`Batch::set`]); the reads of a lane then only compute texel addresses inside those levels.
+//! For a full run of eight pixels, [`blur_sum_lods`] and [`log_samples_lods`] do that set-up in
+//! AVX2 registers (the level constants looked up from 16-entry tables by in-register permutes),
+//! with the same values as `Batch::set`.
 //! Addresses wrap with the power-of-two masks of the level, so they are always inside it.
 
 use crate::fastmath;
