@@ -43,7 +43,11 @@
 //!
 //! Roll and pitch are observable from gravity; yaw is not. Yaw is corrected from the VIO's yaw
 //! (ZYX yaw `psi = atan2(R_10, R_00)`) each time a VIO pose arrives: the CF's yaw at the VIO
-//! pose's (past) timestamp is looked up in a short history, the error `e_psi` is applied now as a
+//! pose's timestamp is looked up in a short history (interpolated between IMU samples; a pose
+//! stamped after the newest sample, as a frame stamped at mid-exposure is, is compared with the
+//! yaw propagated to its time by the last bias-corrected rate, `psi(R Exp(w dt))`: holding the
+//! newest yaw instead left the filter `w_z dt` behind the truth, 5 deg at 21 rad/s and 4 ms, and
+//! each VIO re-initialization from the fused prior kept that offset), the error `e_psi` is applied now as a
 //! world-z rotation `R <- Exp(yaw_kp e_psi e_z) R` and the gyro bias along the vertical is
 //! integrated, `b_g <- b_g - yaw_ki e_psi v_est` (rad/s); an error above `yaw_snap_rad` (the
 //! first fix, a VIO re-initialization) is applied whole and skips the integrator. Gains (0.5, 0.05) are per VIO update
@@ -184,6 +188,9 @@ pub struct ComplementaryFilter {
 
 /// History kept for delayed yaw comparisons (s).
 const YAW_HISTORY_S: f64 = 2.0;
+
+/// Longest propagation of the yaw past the newest IMU sample for a yaw measurement (s).
+pub const MAX_EXTRAPOLATION_S: f64 = 0.05;
 
 /// ZYX yaw of a rotation: `atan2(R_10, R_00)`.
 pub fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
@@ -389,12 +396,23 @@ impl ComplementaryFilter {
         }
     }
 
-    /// The filter's (unwrapped) yaw at a past time, linearly interpolated in the history.
+    /// The filter's (unwrapped) yaw at time `t_s`: linearly interpolated in the history, or,
+    /// after the newest sample, propagated from the current attitude with the last
+    /// bias-corrected rate (at most [`MAX_EXTRAPOLATION_S`]). A camera frame is stamped at
+    /// mid-exposure, between IMU samples, and its pose arrives after the IMU sample before it:
+    /// holding the newest yaw instead would compare the pose with a yaw `w_z dt` old (21 rad/s
+    /// and 4 ms: 5 deg), and the loop would settle the filter that far behind the truth.
     fn yaw_at(&self, t_s: f64) -> Option<f64> {
         let h = &self.yaw_hist;
         let last = h.back()?;
         if t_s >= last.0 {
-            return Some(last.1);
+            let dt = (t_s - last.0).min(MAX_EXTRAPOLATION_S);
+            if dt <= 0.0 {
+                return Some(last.1);
+            }
+            let omega = self.last_output.map_or(Vector3::zeros(), |o| o.omega_b);
+            let ahead = self.q * so3::exp_q(&(omega * dt));
+            return Some(last.1 + wrap_pi(yaw_of(&ahead) - yaw_of(&self.q)));
         }
         let first = h.front()?;
         if t_s < first.0 {
@@ -497,6 +515,43 @@ mod tests {
             cf.gyro_bias()
         );
         assert!(wrap_pi(yaw_of(&cf.attitude()) - wrap_pi(rate * 99.995)).abs() < 1e-3);
+    }
+
+    /// Spinning at 21 rad/s with the gyro-z error of the closed-loop square logs (scale
+    /// 0.99982, bias -0.001 rad/s) and a yaw fix stamped 3.5 ms after each fourth IMU sample
+    /// (a frame's mid-exposure time), fused once that sample is in: the filter's yaw stays on
+    /// the truth and the integrator learns the effective gyro-z error. Holding the newest yaw
+    /// for the comparison instead settles 21 * 0.0035 rad = 4.2 deg behind.
+    #[test]
+    fn yaw_fix_between_imu_samples_while_spinning() {
+        let mut cf = ComplementaryFilter::new(CfConfig::default(), Vector3::zeros());
+        let acc = Vector3::new(0.0, 0.0, 9.81);
+        let rate = -21.0;
+        let gyro_z = rate * 0.99982 - 0.001;
+        let mut worst: f64 = 0.0;
+        for k in 0..6000 {
+            let t = k as f64 * 0.005;
+            cf.update(t, &acc, &Vector3::new(0.0, 0.0, gyro_z));
+            if k % 4 == 0 {
+                let t_frame = t + 0.0035;
+                cf.fuse_yaw(t_frame, wrap_pi(rate * t_frame));
+            }
+            if t > 10.0 {
+                let e = wrap_pi(yaw_of(&cf.attitude()) - wrap_pi(rate * t));
+                worst = worst.max(e.abs());
+            }
+        }
+        assert!(
+            worst.to_degrees() < 0.05,
+            "yaw error {} deg",
+            worst.to_degrees()
+        );
+        let effective = gyro_z - rate;
+        assert!(
+            (cf.gyro_bias().z - effective).abs() < 2e-4,
+            "bias {} vs {effective}",
+            cf.gyro_bias().z
+        );
     }
 
     #[test]

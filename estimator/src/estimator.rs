@@ -266,7 +266,9 @@ impl Estimator {
         self.stats.vio_poses += 1;
         let t0 = Instant::now();
         let now = self.latest.t_ns;
-        // Shift a slightly old pose to now with the current velocity estimate.
+        // Shift a slightly old pose to now with the current velocity estimate. (A frame
+        // stamped at mid-exposure, a few ms after the newest IMU sample, is not shifted back:
+        // doing so raised the ATE of the closed-loop square frame logs by 2 %.)
         let lag = ns_to_s(now - pose.t_ns).clamp(0.0, 0.2);
         let v = self.latest.v_BinW;
         if self.cfg.fusion.fuse_position {

@@ -523,6 +523,8 @@ pub struct VioPipeline {
     smoother: Option<ftq_factors::smoother::Smoother<ftq_core::camera::AnyCamera>>,
     /// IMU samples not yet given to the smoother (`backend = "smoother"` only).
     smoother_imu: Vec<ImuSample>,
+    /// The smoother's IMU bias at its newest frame (`backend = "smoother"`, after a solve).
+    smoother_bias: Option<ftq_factors::imu::ImuBias>,
     /// Reused per-frame buffers.
     scratch: Scratch,
 }
@@ -616,6 +618,7 @@ impl VioPipeline {
             smoother_cfg,
             smoother: None,
             smoother_imu: Vec::new(),
+            smoother_bias: None,
             imu: Vec::new(),
             event_window,
             range: None,
@@ -639,6 +642,12 @@ impl VioPipeline {
         &self.smoother_cfg
     }
 
+    /// The smoother's gyro-bias estimate at its newest frame (rad/s, IMU axes), when the
+    /// smoother back-end has solved a frame since the last (re-)initialization.
+    pub fn smoother_gyro_bias(&self) -> Option<Vector3<f64>> {
+        self.smoother_bias.map(|b| b.gyro)
+    }
+
     /// Number of landmarks in the map.
     pub fn landmarks(&self) -> usize {
         self.landmarks.len()
@@ -646,6 +655,7 @@ impl VioPipeline {
 
     fn reset(&mut self) {
         self.smoother = None;
+        self.smoother_bias = None;
         self.landmarks.clear();
         self.frontend.get().reset();
         self.failed = 0;
@@ -950,6 +960,7 @@ impl VioPipeline {
             .map(|sm| sm.add_frame(&input, &mut initializer));
         self.timings.smoother_s += lap.split();
         if let Some(Ok(est)) = &res {
+            self.smoother_bias = Some(est.bias);
             self.timings.smoother_prepare_s += est.time_prepare.as_secs_f64();
             self.timings.smoother_solve_s += est.time_solve.as_secs_f64();
             self.timings.smoother_post_s += est.time_post.as_secs_f64();

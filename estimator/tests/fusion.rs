@@ -7,6 +7,7 @@ use ftq_core::msg::{
 };
 use ftq_core::rng::Rng;
 use ftq_core::time::{Nanos, ns_to_s, s_to_ns};
+use ftq_estimator::cf::yaw_of;
 use ftq_estimator::replay::{ReplayOptions, gt_at, replay};
 use ftq_estimator::{Estimator, EstimatorConfig, VioOutput, VioPose, VisualOdometry};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -20,6 +21,10 @@ struct OracleVio {
     lost: (f64, f64),
     offset: Option<Vector3<f64>>,
     sigma: f64,
+    /// Also anchor the yaw at the fused prior's on (re-)initialization, as the real pipeline's
+    /// map does (then a yaw error of the fusion at that moment stays in the VIO's world).
+    anchor_yaw: bool,
+    yaw_offset: Option<f64>,
 }
 
 impl VisualOdometry for OracleVio {
@@ -32,18 +37,26 @@ impl VisualOdometry for OracleVio {
         let t = ns_to_s(im.t_ns);
         if t >= self.lost.0 && t < self.lost.1 {
             self.offset = None;
+            self.yaw_offset = None;
             return VioOutput::Lost;
         }
         let Some((p, q)) = gt_at(&self.gt, im.t_ns) else {
             return VioOutput::Initializing;
         };
         let off = *self.offset.get_or_insert(prior.p_BinW - p);
+        let yaw_off = if self.anchor_yaw {
+            *self
+                .yaw_offset
+                .get_or_insert(yaw_of(&prior.q_WB) - yaw_of(&q))
+        } else {
+            0.0
+        };
         let noise = self.rng.normal3(self.sigma);
         let dq = UnitQuaternion::from_scaled_axis(self.rng.normal3(0.005));
         VioOutput::Pose(VioPose {
             t_ns: im.t_ns,
             p_BinW: p + off + noise,
-            q_WB: q * dq,
+            q_WB: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_off) * q * dq,
             sigma_p: None,
             support: 50,
         })
@@ -53,10 +66,16 @@ impl VisualOdometry for OracleVio {
     }
 }
 
-fn with_frames(mut s: Streams, hz: f64) -> Streams {
+fn with_frames(s: Streams, hz: f64) -> Streams {
+    let first = s_to_ns(0.5 / hz);
+    with_frames_from(s, hz, first)
+}
+
+/// Empty frames at `hz`, the first `first_ns` after the first IMU sample.
+fn with_frames_from(mut s: Streams, hz: f64, first_ns: Nanos) -> Streams {
     let (t0, t1) = (s.imu[0].t_ns, s.imu.last().unwrap().t_ns);
     let step = s_to_ns(1.0 / hz);
-    let mut t = t0 + step / 2;
+    let mut t = t0 + first_ns;
     while t < t1 {
         s.images.push(Image {
             t_ns: t,
@@ -104,6 +123,8 @@ fn spinning_flight_with_a_tracking_loss() {
         lost: (12.0, 13.0),
         offset: None,
         sigma: 0.01,
+        anchor_yaw: false,
+        yaw_offset: None,
     };
     let est = Estimator::new(config_for(&spec))
         .unwrap()
@@ -126,6 +147,52 @@ fn spinning_flight_with_a_tracking_loss() {
     eprintln!("max height error {zerr:?}");
     let zerr = zerr.0;
     assert!(zerr < 0.15, "max height error {zerr}");
+}
+
+/// Frames stamped at mid-exposure, 3.5 ms after an IMU sample (as ftq-sim's frame camera
+/// stamps them: 2.5-4.5 ms on the square logs), while spinning at 22 rad/s with the gyro-z
+/// error of those logs (scale 0.99982, bias -0.001 rad/s), a VIO double that anchors its yaw at
+/// the fused prior on (re-)initialization, and a tracking loss. The fused yaw stays within
+/// a degree of the truth. Before the CF propagated its yaw to the pose's time (it held the
+/// newest sample's), the fusion settled `w_z dt` = 4.4 deg behind, and each re-initialization
+/// from that prior kept the offset in the VIO's world (~ 4.4 deg more per loss).
+#[test]
+fn mid_exposure_frames_keep_the_yaw_while_spinning() {
+    let spec = FlightSpec {
+        duration_s: 20.0,
+        ..FlightSpec::default()
+    };
+    let mut s = with_frames_from(spinning_flight(&spec), 50.0, 3_500_000);
+    for m in s.imu.iter_mut() {
+        m.gyro.z = m.gyro.z * 0.99982 - 0.001;
+    }
+    let vio = OracleVio {
+        gt: s.ground_truth.clone(),
+        rng: Rng::new(5),
+        lost: (8.0, 8.3),
+        offset: None,
+        sigma: 0.005,
+        anchor_yaw: true,
+        yaw_offset: None,
+    };
+    let est = Estimator::new(config_for(&spec))
+        .unwrap()
+        .with_vio(Box::new(vio));
+    let opts = ReplayOptions {
+        skip_s: 3.0,
+        ..ReplayOptions::default()
+    };
+    let rep = replay(&s, est, &opts).unwrap();
+    let sc = rep.score.unwrap();
+    eprintln!("{sc:?}\n{:?}", rep.stats);
+    assert_eq!(rep.stats.tracking_losses, 1);
+    assert!(sc.yaw_err_deg < 0.5, "yaw rms {} deg", sc.yaw_err_deg);
+    assert!(
+        sc.yaw_err_max_deg < 1.5,
+        "yaw max {} deg",
+        sc.yaw_err_max_deg
+    );
+    assert!(sc.ate_m < 0.05, "ATE {}", sc.ate_m);
 }
 
 #[test]
