@@ -20,6 +20,8 @@
 //!   the first rotated by 25 deg about its centre (22 rad/s at 50 Hz), seeds carry that rotation
 //!   as their affine map (the warped template path, not the identity shortcut) and a
 //!   prediction 1 px off.
+//! - `klt_100_warped_rot25deg_templates`: the same without iterations (the template build's
+//!   share), with all seeds on one feature (`same`, cache-hot) as the baseline of `spread`.
 //!
 //! Events: 15000 events over 5 ms on the reference cameras, with and without motion
 //! compensation (the plain accumulation is the baseline of the same run).
@@ -286,4 +288,43 @@ fn event_frame_15000_plain(b: divan::Bencher, _which: &str) {
             .unwrap()
             .events
     });
+}
+
+/// `klt_100_warped_rot25deg` with no iterations (`max_iters = 0`): the warped templates of both
+/// levels, the eigenvalue test and level 0's final error, i.e. what the template build costs
+/// out of the whole. `same` puts all 100 seeds on one feature (every read hot in L1), the
+/// baseline for `spread` (the real features): equal times mean the build is not memory-bound.
+#[divan::bench(args = ["spread", "same"])]
+fn klt_100_warped_rot25deg_templates(b: divan::Bencher, which: &str) {
+    let (i0, _) = frames();
+    let angle = 25f64.to_radians();
+    let i1 = i0.rotated_about(
+        angle,
+        (i0.width() as f64 - 1.0) / 2.0,
+        (i0.height() as f64 - 1.0) / 2.0,
+    );
+    let (w, h) = (i0.width() as f32, i0.height() as f32);
+    let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
+    let (c, s) = (angle.cos() as f32, angle.sin() as f32);
+    let f = features(&i0);
+    let seeds: Vec<Seed> = (0..f.len())
+        .map(|k| {
+            let p = if which == "same" { f[7] } else { f[k] };
+            let (dx, dy) = (p[0] - cx, p[1] - cy);
+            Seed {
+                prev: p,
+                predicted: [cx + c * dx - s * dy + 0.8, cy + s * dx + c * dy - 0.6],
+                affine: [[c, -s], [s, c]],
+            }
+        })
+        .collect();
+    let (p0, p1) = (
+        KltPyramid::new(&i0, 1, 24, true),
+        KltPyramid::new(&i1, 1, 24, true),
+    );
+    let params = WarpedParams {
+        max_iters: 0,
+        ..WarpedParams::default()
+    };
+    b.bench(|| track_warped(&p0, &p1, divan::black_box(&seeds), &params).len());
 }

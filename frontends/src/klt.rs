@@ -37,6 +37,21 @@
 //! interpolated differences with the gradients). They perform the same integer and `f32`
 //! operations as the scalar code, so the results are bit-identical (tests compare both
 //! paths, and `examples/digest.rs` hashes the tracker output).
+//!
+//! The warped template build dominates gyro-aided tracking: bench
+//! `klt_100_warped_rot25deg_templates` (no iterations) takes ~640 us of the ~910 us of
+//! `klt_100_warped_rot25deg` on the AMD EPYC (Zen 1) CI host, and equally long with every read
+//! cache-hot, so it is compute-bound. `llvm-mca -mcpu=znver1` on the main loop of
+//! `avx2::warped_row`: 168 instructions (~181 uops) per 8 samples, 45-66 cycles. Tried on
+//! 2026-12-13, all bit-identical (tests, digest) and measured A/B in one session, none kept:
+//! the buffer index in `f32` instead of `vpmulld`; derivatives converted times `2^16` by a
+//! shift or mask (map scaled by `2^-16`); the upper clamp by the saturating pack; lane
+//! placement without the cross-lane permute; a two-pass loop (indices and fractions first);
+//! one buffer check per template instead of per row: 640 -> 638 us (noise); integer-to-float
+//! through the `2^23` mantissa instead of `cvtdq2ps`: 640 -> 668 us (worse). Positions are
+//! already stepped incrementally along rows; the levels' templates sample different images,
+//! so they cannot share one. A real gain needs fewer operations per sample, e.g. fixed-point
+//! weights with `madd` as in the identity path, which changes the results.
 
 use crate::pyramid::{KltLevel, KltPyramid, Padded};
 
