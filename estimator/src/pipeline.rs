@@ -455,6 +455,19 @@ pub fn range_from_body_origin(r: f64, R_WB: &Matrix3<f64>, p_rinb: &Vector3<f64>
     (r0 > 0.0).then_some(r0)
 }
 
+/// The fused estimate `prior` moved to `t_ns` with its velocity and body rate (constant over
+/// the step, at most 0.1 s), as [`crate::Estimator::estimate_at`] extrapolates.
+pub fn prior_at(prior: &StateEstimate, t_ns: Nanos) -> StateEstimate {
+    let dt = ((t_ns - prior.t_ns) as f64 * 1e-9).clamp(-0.1, 0.1);
+    StateEstimate {
+        t_ns,
+        p_BinW: prior.p_BinW + prior.v_BinW * dt,
+        q_WB: prior.q_WB * UnitQuaternion::from_scaled_axis(prior.omega_B * dt),
+        v_BinW: prior.v_BinW,
+        omega_B: prior.omega_B,
+    }
+}
+
 /// Landmark initializer of the smoother: the pixel's ray from the camera meets the ground
 /// plane below the range sensor. With the smoother's (IMU) body state `(R, p)`, the sensor at
 /// `s = p + R o` (`o`: [`range_offset_in_imu`]) and the sensor's height `h = r cos(theta)
@@ -1060,7 +1073,11 @@ impl VisualOdometry for VioPipeline {
         let mut out = VioOutput::Pending;
         window.feed(&events.events, |t_ns, evs| {
             self.timings.input_s += lap.split();
-            out = self.frame(t_ns, None, evs, prior, lap);
+            // The prior is the fused estimate at the packet's time; the event frame is up to
+            // a packet earlier (5 ms: 6 deg of yaw at 21 rad/s, which the back-end's yaw prior
+            // and a re-initialized map would keep).
+            let at_frame = prior_at(prior, t_ns);
+            out = self.frame(t_ns, None, evs, &at_frame, lap);
             lap = Lap::start();
         });
         self.event_window = window;
@@ -1220,6 +1237,25 @@ mod tests {
         let vio = VioPipeline::new(on, &info, d_ba, Vector3::zeros()).unwrap();
         let v_b = vio.frontend_velocity(&prior).unwrap();
         assert!((q * v_b - prior.v_BinW).norm() < 1e-12, "{v_b:?}");
+    }
+
+    /// An event frame's prior is the packet-time estimate moved back to the frame time.
+    #[test]
+    fn prior_moved_to_the_frame_time() {
+        let prior = StateEstimate {
+            t_ns: 1_005_000_000,
+            p_BinW: Vector3::new(1.0, 2.0, 2.0),
+            q_WB: UnitQuaternion::from_euler_angles(0.1, -0.05, 0.4),
+            v_BinW: Vector3::new(0.5, -0.2, 0.1),
+            omega_B: Vector3::new(0.3, -0.2, -21.0),
+        };
+        let at = prior_at(&prior, 1_000_000_000);
+        assert_eq!(at.t_ns, 1_000_000_000);
+        assert!((at.p_BinW - (prior.p_BinW - prior.v_BinW * 0.005)).norm() < 1e-12);
+        let back = at.q_WB * UnitQuaternion::from_scaled_axis(prior.omega_B * 0.005);
+        assert!(back.angle_to(&prior.q_WB) < 1e-12);
+        let dyaw = crate::cf::wrap_pi(crate::cf::yaw_of(&at.q_WB) - crate::cf::yaw_of(&prior.q_WB));
+        assert!((dyaw - 21.0 * 0.005).abs() < 0.01, "{dyaw}");
     }
 
     #[test]
