@@ -102,15 +102,6 @@ fn main() {
     );
 }
 
-/// User + system CPU time of this process (s), from /proc (Linux; 0 elsewhere).
 fn cpu_s() -> f64 {
-    std::fs::read_to_string("/proc/self/stat")
-        .ok()
-        .and_then(|s| {
-            let rest = &s[s.rfind(')')? + 2..];
-            let f: Vec<&str> = rest.split_whitespace().collect();
-            let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-            Some(ticks / 100.0)
-        })
-        .unwrap_or(0.0)
+    ftq_core::time::process_cpu_s()
 }
