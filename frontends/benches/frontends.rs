@@ -140,8 +140,12 @@ fn klt_100_warped(b: divan::Bencher) {
     b.bench(|| track_warped(&p0, &p1, divan::black_box(&s), &params).len());
 }
 
-#[divan::bench]
-fn klt_100_warped_rot25deg(b: divan::Bencher) {
+/// The spin between two frames: frame 0 and frame 0 rotated by 25 deg about the image centre,
+/// their pyramids, and a seed per point of `pick(features)`, predicted by that rotation with a
+/// (0.8, -0.6) px error left to converge from.
+fn rotated_25deg(
+    pick: impl FnOnce(Vec<[f32; 2]>) -> Vec<[f32; 2]>,
+) -> (KltPyramid, KltPyramid, Vec<Seed>) {
     let (i0, _) = frames();
     let angle = 25f64.to_radians();
     let i1 = i0.rotated_about(
@@ -152,21 +156,27 @@ fn klt_100_warped_rot25deg(b: divan::Bencher) {
     let (w, h) = (i0.width() as f32, i0.height() as f32);
     let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
     let (c, s) = (angle.cos() as f32, angle.sin() as f32);
-    let seeds: Vec<Seed> = features(&i0)
-        .iter()
+    let seeds: Vec<Seed> = pick(features(&i0))
+        .into_iter()
         .map(|p| {
             let (dx, dy) = (p[0] - cx, p[1] - cy);
             Seed {
-                prev: *p,
+                prev: p,
                 predicted: [cx + c * dx - s * dy + 0.8, cy + s * dx + c * dy - 0.6],
                 affine: [[c, -s], [s, c]],
             }
         })
         .collect();
-    let (p0, p1) = (
+    (
         KltPyramid::new(&i0, 1, 24, true),
         KltPyramid::new(&i1, 1, 24, true),
-    );
+        seeds,
+    )
+}
+
+#[divan::bench]
+fn klt_100_warped_rot25deg(b: divan::Bencher) {
+    let (p0, p1, seeds) = rotated_25deg(|f| f);
     let params = WarpedParams::default();
     b.bench(|| track_warped(&p0, &p1, divan::black_box(&seeds), &params).len());
 }
@@ -296,32 +306,13 @@ fn event_frame_15000_plain(b: divan::Bencher, _which: &str) {
 /// baseline for `spread` (the real features): equal times mean the build is not memory-bound.
 #[divan::bench(args = ["spread", "same"])]
 fn klt_100_warped_rot25deg_templates(b: divan::Bencher, which: &str) {
-    let (i0, _) = frames();
-    let angle = 25f64.to_radians();
-    let i1 = i0.rotated_about(
-        angle,
-        (i0.width() as f64 - 1.0) / 2.0,
-        (i0.height() as f64 - 1.0) / 2.0,
-    );
-    let (w, h) = (i0.width() as f32, i0.height() as f32);
-    let (cx, cy) = ((w - 1.0) / 2.0, (h - 1.0) / 2.0);
-    let (c, s) = (angle.cos() as f32, angle.sin() as f32);
-    let f = features(&i0);
-    let seeds: Vec<Seed> = (0..f.len())
-        .map(|k| {
-            let p = if which == "same" { f[7] } else { f[k] };
-            let (dx, dy) = (p[0] - cx, p[1] - cy);
-            Seed {
-                prev: p,
-                predicted: [cx + c * dx - s * dy + 0.8, cy + s * dx + c * dy - 0.6],
-                affine: [[c, -s], [s, c]],
-            }
-        })
-        .collect();
-    let (p0, p1) = (
-        KltPyramid::new(&i0, 1, 24, true),
-        KltPyramid::new(&i1, 1, 24, true),
-    );
+    let (p0, p1, seeds) = rotated_25deg(|f| {
+        if which == "same" {
+            vec![f[7]; f.len()]
+        } else {
+            f
+        }
+    });
     let params = WarpedParams {
         max_iters: 0,
         ..WarpedParams::default()
