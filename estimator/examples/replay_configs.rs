@@ -10,8 +10,10 @@
 //! position of ftq-sim's default `RangeParams` (the position the simulated logs were recorded
 //! with; the logs do not carry it). Every configuration gets `vio.frontend` from the second
 //! argument. One JSON line per configuration goes to stdout, the stage tables to stderr.
+use ftq_estimator::build_estimator;
 use ftq_estimator::replay::{ReplayOptions, replay};
-use ftq_estimator::{EstimatorConfig, build_estimator};
+
+mod common;
 
 /// On-CPU time of the calling thread (Linux schedstat, s).
 fn thread_cpu_s() -> Option<f64> {
@@ -28,24 +30,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let frontend = args[2].parse()?;
     let sim_range = args.iter().any(|a| a == "--sim-range");
     let configs: Vec<&String> = args[3..].iter().filter(|a| *a != "--sim-range").collect();
-    let t0 = std::time::Instant::now();
-    let log = ftq_data::read_mcap(&args[1], &Default::default())?;
-    eprintln!("read {} in {:.1} s", args[1], t0.elapsed().as_secs_f64());
+    let streams = common::read_log(&args[1])?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     for path in configs {
-        let mut cfg = if path == "-" {
-            EstimatorConfig::default()
-        } else {
-            EstimatorConfig::from_toml_str(&std::fs::read_to_string(path)?)?
-        };
-        cfg.vio.frontend = frontend;
-        if sim_range {
-            cfg.height.p_rinb = ftq_sim::range::RangeParams::default().p_SinB;
-        }
-        let est = build_estimator(&cfg, &log.streams)?;
+        let cfg = common::config(path, frontend, sim_range)?;
+        let est = build_estimator(&cfg, &streams)?;
         let (rep, cpu) = pool.install(|| {
             let c0 = thread_cpu_s();
-            let rep = replay(&log.streams, est, &ReplayOptions::default());
+            let rep = replay(&streams, est, &ReplayOptions::default());
             (rep, thread_cpu_s().zip(c0).map(|(b, a)| b - a))
         });
         let rep = rep?;

@@ -11,8 +11,10 @@
 //!
 //! `-` is the default configuration; `--sim-range` sets `height.p_rinb` to ftq-sim's range
 //! sensor position (the logs do not carry it). One JSON line per configuration on stdout.
+use ftq_estimator::build_estimator;
 use ftq_estimator::replay::{ReplayOptions, gt_at, replay};
-use ftq_estimator::{EstimatorConfig, build_estimator};
+
+mod common;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -37,32 +39,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             _ => configs.push(a.clone()),
         }
     }
-    let t0 = std::time::Instant::now();
-    let log = ftq_data::read_mcap(&args[1], &Default::default())?;
-    eprintln!("read {} in {:.1} s", args[1], t0.elapsed().as_secs_f64());
+    let streams = common::read_log(&args[1])?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     for path in &configs {
-        let mut cfg = if path == "-" {
-            EstimatorConfig::default()
-        } else {
-            EstimatorConfig::from_toml_str(&std::fs::read_to_string(path)?)?
-        };
-        cfg.vio.frontend = frontend;
-        if sim_range {
-            cfg.height.p_rinb = ftq_sim::range::RangeParams::default().p_SinB;
-        }
-        let est = build_estimator(&cfg, &log.streams)?;
+        let cfg = common::config(path, frontend, sim_range)?;
+        let est = build_estimator(&cfg, &streams)?;
         let opts = ReplayOptions {
             duration_s: Some(duration),
             ..ReplayOptions::default()
         };
-        let rep = pool.install(|| replay(&log.streams, est, &opts))?;
+        let rep = pool.install(|| replay(&streams, est, &opts))?;
         let (mut pe, mut pt) = (Vec::new(), Vec::new());
         let mut series = Vec::new();
         let t_first = rep.trajectory.first().map_or(0, |s| s.t_ns);
         let mut next = 0.0;
         for s in rep.trajectory.iter().step_by(10) {
-            if let Some((p, _)) = gt_at(&log.streams.ground_truth, s.t_ns) {
+            if let Some((p, _)) = gt_at(&streams.ground_truth, s.t_ns) {
                 pe.push(s.p_BinW);
                 pt.push(p);
                 let t = (s.t_ns - t_first) as f64 * 1e-9;
@@ -76,7 +68,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let Some(dump) = &dump {
             let mut text = String::new();
             for s in &rep.trajectory {
-                if let Some((p, q)) = gt_at(&log.streams.ground_truth, s.t_ns) {
+                if let Some((p, q)) = gt_at(&streams.ground_truth, s.t_ns) {
                     let (r, pi, y) = q.euler_angles();
                     text += &format!(
                         "{} {} {} {} {} {} {} {r} {pi} {y}\n",

@@ -12,8 +12,10 @@ use ftq_core::msg::{ImuSample, RangeSample, StateEstimate};
 use ftq_estimator::cf::{wrap_pi, yaw_of};
 use ftq_estimator::pipeline::VioPipeline;
 use ftq_estimator::replay::gt_at;
-use ftq_estimator::{Estimator, EstimatorConfig, VioOutput, VisualOdometry};
+use ftq_estimator::{Estimator, VioOutput, VisualOdometry};
 use std::sync::{Arc, Mutex};
+
+mod common;
 
 #[derive(Clone, Copy)]
 struct Row {
@@ -85,12 +87,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let log = ftq_data::read_mcap(&args[1], &Default::default())?;
     let s = &log.streams;
-    let mut cfg = if config == "-" {
-        EstimatorConfig::default()
-    } else {
-        EstimatorConfig::from_toml_str(&std::fs::read_to_string(&config)?)?
-    };
-    cfg.vio.frontend = frontend;
+    let mut cfg = common::config(&config, frontend, false)?;
     if let Some(p) = s.range_mount {
         cfg.height.p_rinb = p.into();
     }
