@@ -187,13 +187,7 @@ impl Estimator {
         if !self.have_estimate || dt == 0.0 {
             return StateEstimate { t_ns, ..*s };
         }
-        StateEstimate {
-            t_ns,
-            p_BinW: s.p_BinW + s.v_BinW * dt,
-            q_WB: s.q_WB * UnitQuaternion::from_scaled_axis(s.omega_B * dt),
-            v_BinW: s.v_BinW,
-            omega_B: s.omega_B,
-        }
+        crate::pipeline::prior_at(s, t_ns)
     }
 
     /// Feed one message. Ground truth, estimates, commands and failures are ignored. A message

@@ -72,7 +72,7 @@ use crate::timing::Lap;
 use crate::vio::{VioOutput, VioPose, VioTimings, VisualOdometry};
 use ftq_core::camera::Extrinsic;
 use ftq_core::msg::{CameraInfo, Event, EventPacket, Image, ImuSample, RangeSample, StateEstimate};
-use ftq_core::time::{Nanos, s_to_ns};
+use ftq_core::time::{Nanos, ns_to_s, s_to_ns};
 use ftq_frontends::frontend::{
     EventCount, EventFrontend, EventFrontendParams, FrameFrontend, Frontend, FrontendInput,
 };
@@ -456,9 +456,9 @@ pub fn range_from_body_origin(r: f64, R_WB: &Matrix3<f64>, p_rinb: &Vector3<f64>
 }
 
 /// The fused estimate `prior` moved to `t_ns` with its velocity and body rate (constant over
-/// the step, at most 0.1 s), as [`crate::Estimator::estimate_at`] extrapolates.
+/// the step, at most 0.1 s): the extrapolation of [`crate::Estimator::estimate_at`] too.
 pub fn prior_at(prior: &StateEstimate, t_ns: Nanos) -> StateEstimate {
-    let dt = ((t_ns - prior.t_ns) as f64 * 1e-9).clamp(-0.1, 0.1);
+    let dt = ns_to_s(t_ns - prior.t_ns).clamp(-0.1, 0.1);
     StateEstimate {
         t_ns,
         p_BinW: prior.p_BinW + prior.v_BinW * dt,
