@@ -6,6 +6,7 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use ftq_core::msg::Streams;
+use ftq_data::metrics::align::umeyama;
 use ftq_data::metrics::{
     AlignMethod, AssocMethod, EvalOptions, LocalScaleOptions, associate, evaluate, local_scale,
 };
@@ -149,24 +150,12 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     };
     let ate = eval.as_ref().map(|e| e.ate_trans.rmse);
     // The scale of one Sim(3) alignment over the whole log (as evo reports it; slow yaw drift
-    // reads as scale here), and the local metric scale (median Sim(3) scale over 10 s windows).
-    let sim3_scale = (!gt.is_empty())
-        .then(|| {
-            let o = EvalOptions {
-                align: AlignMethod::Sim3,
-                max_diff: 0.01,
-                ..EvalOptions::default()
-            };
-            evaluate(&gt, &est_traj, &o).ok().map(|e| e.scale)
-        })
-        .flatten();
-    let local = {
-        let (ir, ie) = associate(&gt.t, &est_traj.t, 0.01, AssocMethod::Nearest);
-        let t: Vec<f64> = ir.iter().map(|&i| gt.t[i]).collect();
-        let pe: Vec<_> = ie.iter().map(|&i| est_traj.p[i]).collect();
-        let pt: Vec<_> = ir.iter().map(|&i| gt.p[i]).collect();
-        local_scale(&t, &pe, &pt, &LocalScaleOptions::default()).ok()
-    };
+    // reads as scale here), and the local metric scale (median Sim(3) scale over 10 s windows),
+    // both on the pairs `evaluate` associates (nearest stamp within 10 ms).
+    let (ir, ie) = associate(&gt.t, &est_traj.t, 0.01, AssocMethod::Nearest);
+    let (r, e) = (gt.select(&ir), est_traj.select(&ie));
+    let sim3_scale = umeyama(&e.p, &r.p, true).ok().map(|a| a.scale);
+    let local = local_scale(&r.t, &e.p, &r.p, &LocalScaleOptions::default()).ok();
     let score = rep.score;
     let vt = rep.vio_timings.unwrap_or_default();
     let out = serde_json::json!({
