@@ -756,12 +756,14 @@ fn sort_by_time<T>(v: &mut [T], t: impl Fn(&T) -> Nanos) {
 pub fn read_mcap_bytes(bytes: &[u8], opts: &ReadOptions) -> Result<McapLog, LogError> {
     let (sink, report) = scan_mcap(bytes, opts, StreamsSink::default())?;
     let StreamsSink { mut s, cams, tfs } = sink;
-    for (frame, mut info, events) in cams {
-        if let Some(tf) = tfs
-            .iter()
+    // The latest static transform `body -> child`.
+    let body_tf = |child: &str| {
+        tfs.iter()
             .rev()
-            .find(|tf| tf.child == frame && tf.parent == topics::FRAME_BODY)
-        {
+            .find(|tf| tf.child == child && tf.parent == topics::FRAME_BODY)
+    };
+    for (frame, mut info, events) in cams {
+        if let Some(tf) = body_tf(&frame) {
             info.q_BC = tf.rotation;
             info.p_CinB = tf.translation;
         }
@@ -771,11 +773,7 @@ pub fn read_mcap_bytes(bytes: &[u8], opts: &ReadOptions) -> Result<McapLog, LogE
             s.camera = Some(info);
         }
     }
-    s.range_mount = tfs
-        .iter()
-        .rev()
-        .find(|tf| tf.child == topics::FRAME_RANGE && tf.parent == topics::FRAME_BODY)
-        .map(|tf| tf.translation);
+    s.range_mount = body_tf(topics::FRAME_RANGE).map(|tf| tf.translation);
     sort_by_time(&mut s.imu, |m| m.t_ns);
     sort_by_time(&mut s.range, |m| m.t_ns);
     sort_by_time(&mut s.images, |m| m.t_ns);
