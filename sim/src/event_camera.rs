@@ -275,6 +275,8 @@ pub struct EventCamera {
     /// The tiling and its corner grid (image points at pixel edges) for the motion estimate.
     grid: TileGrid,
     drop_rng: Rng,
+    /// Layout of the packed event records.
+    key: crate::radix::EventKey,
     /// Origin of the internal clock (ns) and the time of the last sample.
     origin_ns: Option<Nanos>,
     last_ns: Nanos,
@@ -283,6 +285,9 @@ pub struct EventCamera {
 
 /// Subdivision of the probe schedule into the global grid the tiles pick their instants from.
 const GRID: usize = 8;
+
+/// Buckets of the packet sort per run of the parallel decode (and of the readout's draws).
+const DECODE_RUN: usize = 64;
 
 impl EventCamera {
     /// A camera with calibration `info`, parameters and its own random stream.
@@ -330,6 +335,7 @@ impl EventCamera {
         }
         Ok(EventCamera {
             drop_rng: rng.fork(1),
+            key: crate::radix::EventKey::for_size(w, h),
             params,
             geom,
             tiles,
@@ -513,8 +519,20 @@ impl EventCamera {
         let (fac, half) = (params.shot_noise_bright_factor, params.shot_noise_half_lux);
         let view = TexView::new(tex);
         let trilinear = params.trilinear;
+        // Event keys: times after one nanosecond before the packet start (every event is in
+        // `[t0, t_ns]`; the slack covers the rounding of `ta`).
+        let key_base = t0 - origin - 1;
+        let t_key_max = t_ns - t0 + 2;
+        if t_key_max > self.key.max_t() {
+            return Err(SimError::BadTime(format!(
+                "event packet of {} ns is too long for the event records (at most {} ns)",
+                t_ns - t0,
+                self.key.max_t() - 2
+            )));
+        }
         let consts = PixelConsts {
-            origin,
+            key: self.key,
+            key_base,
             refr,
             leak,
             r_dark,
@@ -603,27 +621,54 @@ impl EventCamera {
 
         let total: usize = outs.iter().map(|r| r.events.len()).sum();
         let noise: usize = outs.iter().map(|r| r.noise).sum();
-        let mut events = Vec::with_capacity(total);
-        for o in &outs {
-            events.extend_from_slice(&o.events);
-        }
-        drop(outs);
         // Time order; ties by pixel and polarity, so the order is a function of the events
-        // alone (not of the tiling or the thread count): a radix sort of packed keys.
-        let (w, h) = (self.geom.width(), self.geom.height());
-        crate::radix::sort_events(&mut events);
-        // Readout limit.
-        let mut dropped = 0;
-        if self.params.max_event_rate_hz > 0.0 {
-            let cap = (self.params.max_event_rate_hz * span_s).floor() as usize;
-            if events.len() > cap {
-                let keep = cap as f64 / events.len() as f64;
-                let before = events.len();
-                let rng = &mut self.drop_rng;
-                events.retain(|_| rng.uniform() < keep);
-                dropped = before - events.len();
-            }
+        // alone (not of the tiling or the thread count): a parallel bucket sort of the keys.
+        let parts: Vec<&[u64]> = outs.iter().map(|o| o.events.as_slice()).collect();
+        let (keys, start) = crate::radix::sort_parts(&parts, self.key.bits(t_key_max));
+        drop(parts);
+        drop(outs);
+        // Readout limit: each event is kept with probability `cap / total`, drawn per run of
+        // buckets from a stream forked from the camera's drop stream (so the draws do not depend
+        // on the thread count), decoded in parallel.
+        let cap = if self.params.max_event_rate_hz > 0.0 {
+            (self.params.max_event_rate_hz * span_s).floor() as usize
+        } else {
+            usize::MAX
+        };
+        let keep = (total > cap).then(|| cap as f64 / total as f64);
+        let drop_base = self.drop_rng.clone();
+        if keep.is_some() {
+            self.drop_rng.next_u64();
         }
+        let (key, base) = (self.key, origin + key_base);
+        let runs = start.len().div_ceil(DECODE_RUN);
+        let decoded: Vec<Vec<Event>> = (0..runs)
+            .into_par_iter()
+            .map(|r| {
+                let (a, b) = (
+                    start[r * DECODE_RUN],
+                    start[((r + 1) * DECODE_RUN).min(start.len() - 1)],
+                );
+                let ks = &keys[a..b];
+                match keep {
+                    None => ks.iter().map(|&k| key.unpack(k, base)).collect(),
+                    Some(keep) => {
+                        let mut rng = drop_base.fork(r as u64);
+                        ks.iter()
+                            .filter(|_| rng.uniform() < keep)
+                            .map(|&k| key.unpack(k, base))
+                            .collect()
+                    }
+                }
+            })
+            .collect();
+        let kept: usize = decoded.iter().map(|d| d.len()).sum();
+        let mut events = Vec::with_capacity(kept);
+        for d in &decoded {
+            events.extend_from_slice(d);
+        }
+        let dropped = total - kept;
+        let (w, h) = (self.geom.width(), self.geom.height());
         self.last_ns = t_ns;
         self.last_stats = PacketStats {
             samples: n_probe,

@@ -14,7 +14,6 @@
 //! which pixels run.
 
 use crate::batch::{LANES, LogSample};
-use ftq_core::msg::Event;
 use ftq_core::rng::Rng;
 use ftq_core::time::Nanos;
 
@@ -50,8 +49,10 @@ pub(crate) struct Interval {
 /// Constants of the pixel update.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct PixelConsts {
-    /// Camera clock origin (ns).
-    pub origin: Nanos,
+    /// Event record layout ([`crate::radix::EventKey`]): an event at `te` (s since the camera's
+    /// origin) gets the key time `round(te 1e9) - key_base` (ns).
+    pub key: crate::radix::EventKey,
+    pub key_base: Nanos,
     /// Refractory period (s).
     pub refr: f64,
     /// Leak rate (Hz).
@@ -62,11 +63,20 @@ pub(crate) struct PixelConsts {
     pub half: f64,
 }
 
-/// Events of a tile's packet.
+/// Events of a tile's packet, as packed keys (`PixelConsts::key`).
 #[derive(Debug, Default)]
 pub(crate) struct TileOut {
-    pub events: Vec<Event>,
+    pub events: Vec<u64>,
     pub noise: usize,
+}
+
+impl PixelConsts {
+    /// The packed key of an event at `te` (s since the origin) at pixel `(xi, yi)`.
+    #[inline(always)]
+    fn key_of(&self, te: f64, xi: u16, yi: u16, pol: bool) -> u64 {
+        let t = crate::fastmath::round_i64(te * 1e9) as Nanos - self.key_base;
+        self.key.pack(t, xi, yi, pol)
+    }
 }
 
 /// A pixel's random stream of the packet, forked from the tile's on first use.
@@ -139,12 +149,7 @@ impl Pixel {
                     1.0
                 };
                 let te = (ta + (tb - ta) * frac as f64).max(st.refractory_until);
-                out.events.push(Event {
-                    t_ns: c.origin + crate::fastmath::round_i64(te * 1e9) as Nanos,
-                    x: xi,
-                    y: yi,
-                    polarity: pol,
-                });
+                out.events.push(c.key_of(te, xi, yi, pol));
                 st.refractory_until = te + c.refr;
                 if st.refractory_until >= tb {
                     st.y_ref = y1;
@@ -164,12 +169,7 @@ impl Pixel {
                 st.y_ref += if pol { st.c_on } else { -st.c_off };
                 st.refractory_until = te + c.refr;
                 out.noise += 1;
-                out.events.push(Event {
-                    t_ns: c.origin + crate::fastmath::round_i64(te * 1e9) as Nanos,
-                    x: xi,
-                    y: yi,
-                    polarity: pol,
-                });
+                out.events.push(c.key_of(te, xi, yi, pol));
             }
             st.next_noise += -rng.uniform().max(1e-300).ln() / c.r_dark;
         }
@@ -364,7 +364,8 @@ mod tests {
     fn lanes_match_the_one_pixel_loop() {
         let mut r = Rng::new(4);
         let c = PixelConsts {
-            origin: 1000,
+            key: crate::radix::EventKey::for_size(346, 260),
+            key_base: -1000,
             refr: 3e-4,
             leak: 0.5,
             r_dark: 3000.0,
@@ -417,9 +418,8 @@ mod tests {
                     p.step(iv, v, &c, &mut rng, &mut ob, 3 + l as u16, 4);
                 }
             }
-            let key = |e: &Event| (e.t_ns, e.x, e.polarity);
-            oa.events.sort_by_key(key);
-            ob.events.sort_by_key(key);
+            oa.events.sort_unstable();
+            ob.events.sort_unstable();
             assert!(
                 ob.events.len() > 300 && ob.noise > 20,
                 "{} events, {} noise",

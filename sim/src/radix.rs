@@ -1,101 +1,162 @@
-//! Most-significant-digit bucket sort of `u64` keys, and the event camera's packet order built
-//! on it.
+//! Most-significant-digit bucket sort of packed event keys: the event camera's packet order.
 //!
-//! A packet holds ~60 000 events whose order is a function of `(t, y, x, polarity)` alone. All
-//! four fit in one integer key `((t - base) << 19) | (y << 10) | (x << 1) | polarity` (x, y below
-//! 512, a packet shorter than 2^44 ns), so the packet is sorted by sorting the keys and decoding
-//! them: one counting pass into 4096 buckets of the leading key bits, then small sorts of the
-//! buckets in parallel; the result is exactly the order of a comparison sort by the key (equal
-//! keys are identical events).
+//! A packet holds ~100 000 events whose order is a function of `(t, y, x, polarity)` alone. All
+//! four fit in one integer key ([`EventKey`]): `(t << (1 + bx + by)) | (y << (1 + bx)) | (x << 1)
+//! | polarity`, with `t` the time (ns) after a base a little before the packet's start and `bx`,
+//! `by` the bits of the array's width and height (9 and 9 for 346 x 260, leaving 45 bits of
+//! nanoseconds: 9.7 hours). The pixel loops write these 8-byte keys directly (no 16-byte event
+//! record until the packet is ordered), so the order is the order of the keys.
+//!
+//! [`sort_parts`] sorts the tiles' key lists as one sequence, every pass parallel: each of a
+//! few groups of tiles counts its keys per bucket of the leading [`DIGIT`] bits (4096 buckets,
+//! a few tens of keys each in a packet), the prefix sums over (bucket, group) give every group
+//! its own write position in every bucket, the groups scatter their keys in parallel, and the
+//! buckets are sorted (small, in cache) in parallel. Buckets are ordered by their leading digit
+//! and keys inside a bucket by the sort, so the result is the sorted sequence, whatever the
+//! grouping or the thread count (equal keys are identical events).
 
 use ftq_core::msg::Event;
 use ftq_core::time::Nanos;
+use rayon::prelude::*;
 
-/// Bits of the leading digit: 4096 buckets, a few tens of keys each in a packet.
-const DIGIT: u32 = 12;
+/// Bits of the leading digit: 4096 buckets.
+pub(crate) const DIGIT: u32 = 12;
 
-/// Sort `keys` ascending; every key must be below `2^bits`. `tmp` is scratch space.
-///
-/// One most-significant-digit pass (a histogram of the leading `DIGIT` bits, then a scatter into
-/// the buckets) and a comparison sort of each bucket, the buckets in parallel: every bucket is
-/// small and stays in the cache, and the result is the sorted sequence (buckets are ordered by
-/// their leading digit, keys inside a bucket by the sort).
-pub(crate) fn sort_u64(keys: &mut Vec<u64>, tmp: &mut Vec<u64>, bits: u32) {
-    use rayon::prelude::*;
-    let n = keys.len();
-    if n < 2 {
-        return;
+/// Groups of parts that count and scatter their keys in parallel.
+const GROUPS: usize = 8;
+
+/// Layout of a packed event key for an array of a given size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct EventKey {
+    /// Bits of the column and of the row index.
+    bx: u32,
+    by: u32,
+}
+
+impl EventKey {
+    /// The layout for a `w x h` array (`w`, `h` at most 65 536).
+    pub fn for_size(w: usize, h: usize) -> Self {
+        let bits = |n: usize| (usize::BITS - n.saturating_sub(1).leading_zeros()).max(1);
+        EventKey {
+            bx: bits(w),
+            by: bits(h),
+        }
     }
+
+    fn shift_t(&self) -> u32 {
+        1 + self.bx + self.by
+    }
+
+    /// The largest key time (ns).
+    pub fn max_t(&self) -> Nanos {
+        ((1u64 << (64 - self.shift_t())) - 1) as Nanos
+    }
+
+    /// Key bits of keys whose time is at most `t_max` (ns).
+    pub fn bits(&self, t_max: Nanos) -> u32 {
+        let top = ((t_max.max(0) as u64) << self.shift_t()) | ((1u64 << self.shift_t()) - 1);
+        64 - top.leading_zeros()
+    }
+
+    /// The key of an event at key time `t` (ns, clamped at 0; at most [`Self::max_t`]) at pixel
+    /// `(x, y)` with polarity `p`.
+    #[inline(always)]
+    pub fn pack(&self, t: Nanos, x: u16, y: u16, p: bool) -> u64 {
+        ((t.max(0) as u64) << self.shift_t())
+            | ((y as u64) << (1 + self.bx))
+            | ((x as u64) << 1)
+            | p as u64
+    }
+
+    /// The event of key `k`, its time `base + t`.
+    #[inline(always)]
+    pub fn unpack(&self, k: u64, base: Nanos) -> Event {
+        Event {
+            t_ns: base + (k >> self.shift_t()) as Nanos,
+            y: ((k >> (1 + self.bx)) & ((1 << self.by) - 1)) as u16,
+            x: ((k >> 1) & ((1 << self.bx) - 1)) as u16,
+            polarity: k & 1 == 1,
+        }
+    }
+}
+
+/// A pointer the scatter's groups share; each writes only its own positions.
+struct Dest(*mut u64);
+// SAFETY: the groups write disjoint positions (see `sort_parts`).
+unsafe impl Sync for Dest {}
+
+/// The keys of all `parts` in ascending order, and the start of every bucket of the leading
+/// `DIGIT` bits in it (`buckets + 1` entries, the last the total). Every key must be below
+/// `2^bits` (a larger key panics at its bucket index).
+pub(crate) fn sort_parts(parts: &[&[u64]], bits: u32) -> (Vec<u64>, Vec<usize>) {
+    let n: usize = parts.iter().map(|p| p.len()).sum();
     let shift = bits.saturating_sub(DIGIT);
     let buckets = 1usize << bits.min(DIGIT);
+    // Contiguous groups of parts of about n / GROUPS keys.
+    let mut groups: Vec<&[&[u64]]> = Vec::with_capacity(GROUPS);
+    let (mut from, mut acc) = (0, 0);
+    for (i, p) in parts.iter().enumerate() {
+        acc += p.len();
+        if acc * GROUPS >= n * (groups.len() + 1) || i + 1 == parts.len() {
+            groups.push(&parts[from..=i]);
+            from = i + 1;
+        }
+    }
+    let counts: Vec<Vec<usize>> = groups
+        .par_iter()
+        .map(|g| {
+            let mut c = vec![0usize; buckets];
+            for &k in g.iter().flat_map(|p| p.iter()) {
+                c[(k >> shift) as usize] += 1;
+            }
+            c
+        })
+        .collect();
+    // Bucket starts, and each group's first position in each bucket.
     let mut start = vec![0usize; buckets + 1];
-    for &k in keys.iter() {
-        start[(k >> shift) as usize + 1] += 1;
-    }
+    let mut next: Vec<Vec<usize>> = vec![vec![0; buckets]; groups.len()];
+    let mut pos = 0;
     for b in 0..buckets {
-        start[b + 1] += start[b];
+        start[b] = pos;
+        for (g, c) in counts.iter().enumerate() {
+            next[g][b] = pos;
+            pos += c[b];
+        }
     }
-    tmp.clear();
-    tmp.resize(n, 0);
-    let mut next = start.clone();
-    for &k in keys.iter() {
-        let d = (k >> shift) as usize;
-        // SAFETY: `next[d]` runs from the start of bucket `d` to its end (the prefix sums of
-        // the counts), so it stays below `n = tmp.len()`.
-        unsafe { *tmp.get_unchecked_mut(next[d]) = k };
-        next[d] += 1;
-    }
-    let mut parts = Vec::with_capacity(buckets);
-    let mut rest: &mut [u64] = tmp;
+    start[buckets] = pos;
+    let mut keys: Vec<u64> = Vec::with_capacity(n);
+    let dest = Dest(keys.as_mut_ptr());
+    groups
+        .par_iter()
+        .zip(next.par_iter_mut())
+        .for_each(|(g, next)| {
+            let dest = &dest;
+            for &k in g.iter().flat_map(|p| p.iter()) {
+                let d = (k >> shift) as usize;
+                // SAFETY: group `g` writes bucket `d` from `next[d]` on, `counts[g][d]` keys: the
+                // positions the prefix sums gave it, disjoint from every other group's and below
+                // `n`, the capacity of `keys`.
+                unsafe { dest.0.add(next[d]).write(k) };
+                next[d] += 1;
+            }
+        });
+    // SAFETY: the scatter wrote each of the `n` positions exactly once (the counts add up to
+    // `n`), so all are initialized.
+    unsafe { keys.set_len(n) };
+    let mut rest: &mut [u64] = &mut keys;
+    let mut slices = Vec::with_capacity(buckets);
     for b in 0..buckets {
         let (head, tail) = rest.split_at_mut(start[b + 1] - start[b]);
         if head.len() > 1 {
-            parts.push(head);
+            slices.push(head);
         }
         rest = tail;
     }
-    parts
+    slices
         .par_iter_mut()
         .with_min_len(64)
         .for_each(|p| p.sort_unstable());
-    std::mem::swap(keys, tmp);
-}
-
-/// Sort `events` by `(t, y, x, polarity)`. Uses the key sort when every event fits the key
-/// (pixels below 512, times in `[base, base + 2^44)` with `base` a little before the earliest);
-/// otherwise a comparison sort by the same tuple (identical order).
-pub(crate) fn sort_events(events: &mut [Event]) {
-    let Some(t_min) = events.iter().map(|e| e.t_ns).min() else {
-        return;
-    };
-    let t_max = events.iter().map(|e| e.t_ns).max().unwrap_or(t_min);
-    let base: Nanos = t_min;
-    let span = (t_max - base) as u64;
-    let fits = span < 1 << 44 && events.iter().all(|e| e.x < 512 && e.y < 512);
-    if !fits {
-        events.sort_unstable_by_key(|e| (e.t_ns, e.y, e.x, e.polarity));
-        return;
-    }
-    let mut keys: Vec<u64> = events
-        .iter()
-        .map(|e| {
-            (((e.t_ns - base) as u64) << 19)
-                | ((e.y as u64) << 10)
-                | ((e.x as u64) << 1)
-                | e.polarity as u64
-        })
-        .collect();
-    let bits = 64 - (span << 19 | ((1 << 19) - 1)).leading_zeros();
-    let mut tmp = Vec::new();
-    sort_u64(&mut keys, &mut tmp, bits);
-    for (e, &k) in events.iter_mut().zip(&keys) {
-        *e = Event {
-            t_ns: base + (k >> 19) as Nanos,
-            y: ((k >> 10) & 511) as u16,
-            x: ((k >> 1) & 511) as u16,
-            polarity: k & 1 == 1,
-        };
-    }
+    (keys, start)
 }
 
 #[cfg(test)]
@@ -104,10 +165,17 @@ mod tests {
     use ftq_core::rng::Rng;
 
     #[test]
-    fn keys_sort_like_the_standard_sort() {
+    fn parts_sort_like_the_standard_sort() {
         let mut r = Rng::new(5);
-        for (n, bits) in [(0, 8), (1, 8), (7, 3), (5000, 42), (20000, 64), (3000, 11)] {
-            let mut a: Vec<u64> = (0..n)
+        for (n, bits, nparts) in [
+            (0, 8, 3),
+            (1, 8, 1),
+            (7, 3, 5),
+            (5000, 42, 40),
+            (20000, 64, 7),
+            (3000, 11, 400),
+        ] {
+            let mut all: Vec<u64> = (0..n)
                 .map(|_| {
                     let v = r.next_u64();
                     if bits == 64 { v } else { v & ((1 << bits) - 1) }
@@ -115,31 +183,73 @@ mod tests {
                 .collect();
             // Some duplicates.
             if n > 10 {
-                a[3] = a[9];
+                all[3] = all[9];
             }
-            let mut b = a.clone();
-            b.sort_unstable();
-            sort_u64(&mut a, &mut Vec::new(), bits);
-            assert_eq!(a, b, "n {n} bits {bits}");
+            // Uneven parts, some empty.
+            let mut cuts: Vec<usize> = (0..nparts - 1)
+                .map(|_| r.below(n as u64 + 1) as usize)
+                .collect();
+            cuts.push(0);
+            cuts.push(n);
+            cuts.sort_unstable();
+            let parts: Vec<&[u64]> = cuts.windows(2).map(|w| &all[w[0]..w[1]]).collect();
+            let (got, start) = sort_parts(&parts, bits);
+            let mut want = all.clone();
+            want.sort_unstable();
+            assert_eq!(got, want, "n {n} bits {bits}");
+            let shift = bits.saturating_sub(DIGIT);
+            assert_eq!(*start.last().unwrap(), n);
+            for b in 0..start.len() - 1 {
+                assert!(
+                    got[start[b]..start[b + 1]]
+                        .iter()
+                        .all(|&k| (k >> shift) as usize == b)
+                );
+            }
         }
     }
 
     #[test]
-    fn events_sort_by_time_row_column_polarity() {
+    fn keys_round_trip_and_order_by_time_row_column_polarity() {
         let mut r = Rng::new(6);
-        let mk = |r: &mut Rng, t0: Nanos, span: u64, xy: u64| Event {
-            t_ns: t0 + r.below(span) as Nanos,
-            x: r.below(xy) as u16,
-            y: r.below(xy) as u16,
-            polarity: r.chance(0.5),
-        };
-        // Key path (negative base included) and fallback path (a wide pixel index).
-        for (t0, span, xy) in [(-3_000, 5_000_000, 346), (10_000, 50, 4), (0, 1000, 600)] {
-            let mut a: Vec<Event> = (0..4000).map(|_| mk(&mut r, t0, span, xy)).collect();
-            let mut b = a.clone();
-            b.sort_unstable_by_key(|e| (e.t_ns, e.y, e.x, e.polarity));
-            sort_events(&mut a);
-            assert_eq!(a, b);
+        for (w, h) in [(346, 260), (4, 1), (640, 480), (65535, 3)] {
+            let key = EventKey::for_size(w, h);
+            let t_max = 5_000_000;
+            let bits = key.bits(t_max);
+            let ev: Vec<(Nanos, u16, u16, bool)> = (0..3000)
+                .map(|_| {
+                    let t = r.below(t_max as u64 + 1) as Nanos;
+                    (
+                        t,
+                        r.below(w as u64) as u16,
+                        r.below(h as u64) as u16,
+                        r.chance(0.5),
+                    )
+                })
+                .collect();
+            let mut keys: Vec<u64> = ev
+                .iter()
+                .map(|&(t, x, y, p)| key.pack(t, x, y, p))
+                .collect();
+            assert!(keys.iter().all(|&k| bits == 64 || k < 1 << bits));
+            for (&k, &(t, x, y, p)) in keys.iter().zip(&ev) {
+                let e = key.unpack(k, -7);
+                assert_eq!((e.t_ns, e.x, e.y, e.polarity), (t - 7, x, y, p));
+            }
+            keys.sort_unstable();
+            let mut by_tuple = ev.clone();
+            by_tuple.sort_unstable_by_key(|&(t, x, y, p)| (t, y, x, p));
+            let decoded: Vec<_> = keys
+                .iter()
+                .map(|&k| {
+                    let e = key.unpack(k, 0);
+                    (e.t_ns, e.x, e.y, e.polarity)
+                })
+                .collect();
+            assert_eq!(decoded, by_tuple, "{w} x {h}");
         }
+        let key = EventKey::for_size(346, 260);
+        assert_eq!(key.max_t(), (1 << 45) - 1);
+        assert_eq!(key.bits(5_000_000), 23 + 19);
     }
 }
