@@ -2,7 +2,8 @@
 //! scenario), with per-packet sampling statistics. Args: camera ("events", "frames" or "none"),
 //! span (ms),
 //! sampling ("adaptive" or "uniform"), "hover" to hover without a failure instead ("spin" keeps
-//! the failure), the event camera's `max_px_per_sample` (default 1). Prints wall and CPU time
+//! the failure), the event camera's `max_px_per_sample` (default 1), "linear" to read the
+//! reflectance and take its `ln` per sample instead of the log-domain texture. Prints wall and CPU time
 //! (the machine may be shared), and the wall and CPU time of `Simulator::new` (texture, camera
 //! tables).
 use ftq_core::msg::SensorMsg;
@@ -35,6 +36,9 @@ fn main() {
     }
     if let Some(px) = args.get(4) {
         sc.sensors.event_camera.max_px_per_sample = px.parse().expect("max px per sample");
+    }
+    if args.get(5).map(|s| s.as_str()) == Some("linear") {
+        sc.sensors.event_camera.log_texture = false;
     }
     let n = paper_primary_axis(&sc.dynamics.vehicle, 2, 0.15);
     let eq = relaxed_hover(&sc.dynamics, 2, n).expect("relaxed hover");

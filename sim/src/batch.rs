@@ -325,13 +325,25 @@ pub struct Photoreceptor {
     /// Cut-off per lux (Hz / lux) and its maximum (Hz).
     pub k_bw: f32,
     pub f_max: f32,
+    /// The texture holds log intensities `ln(rho E + I_dark)` already (a log-domain texture,
+    /// [`crate::world::Texture::log_intensity`]): its bilinear read is `x` itself, no `ln` per
+    /// sample, and `I = e^x` is evaluated only where the cut-off is below its maximum. Otherwise
+    /// the texture holds reflectance and `x = ln(rho E + I_dark)` of the read.
+    pub log_texels: bool,
 }
 
-/// Per sample and lane: photocurrent `I`, log intensity `ln I` and the low-pass factors
-/// `(E, G)` of the interval ending at the sample.
+impl Photoreceptor {
+    /// The log intensity from which the cut-off `k_bw e^x` is at its maximum: `ln(f_max / k_bw)`.
+    #[inline]
+    pub fn x_fast(&self) -> f32 {
+        (self.f_max / self.k_bw).ln()
+    }
+}
+
+/// Per sample and lane: log intensity `x = ln I` and the low-pass factors `(E, G)` of the
+/// interval ending at the sample.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LogSample {
-    pub inten: [f32; LANES],
     pub x: [f32; LANES],
     pub e: [f32; LANES],
     pub g: [f32; LANES],
@@ -358,21 +370,32 @@ fn log_generic(
     out: &mut [LogSample],
 ) {
     let two_pi = std::f32::consts::TAU;
+    let x_fast = pr.x_fast();
     let mut refl = [0f32; LANES];
+    let mut inten = [0f32; LANES];
     for (st, o) in steps.iter().zip(out.iter_mut()) {
         reflect(tex, bt, st.pose, &mut refl);
-        let mut slow = false;
+        let mut fast = [false; LANES];
         for i in 0..LANES {
-            let inten = refl[i] * pr.env + pr.dark;
-            o.inten[i] = inten;
-            o.x[i] = fastmath::ln(inten);
-            slow |= pr.k_bw * inten < pr.f_max;
+            if pr.log_texels {
+                o.x[i] = refl[i];
+                fast[i] = refl[i] >= x_fast;
+            } else {
+                inten[i] = refl[i] * pr.env + pr.dark;
+                o.x[i] = fastmath::ln(inten[i]);
+                fast[i] = pr.k_bw * inten[i] >= pr.f_max;
+            }
         }
-        if slow {
+        if fast.contains(&false) {
             for i in 0..LANES {
-                let fc = pr.k_bw * o.inten[i];
+                let inten = if pr.log_texels {
+                    fastmath::exp(o.x[i])
+                } else {
+                    inten[i]
+                };
+                let fc = pr.k_bw * inten;
                 let (e, g) = lowpass_factors(two_pi * fc * st.dt);
-                let fast = fc >= pr.f_max;
+                let fast = fast[i];
                 o.e[i] = if fast { st.e_max } else { e };
                 o.g[i] = if fast { st.g_max } else { g };
             }
@@ -430,6 +453,21 @@ pub fn log_samples_lods(
         bt.set(tex, l, &b[l], lod[l]);
     }
     log_samples(tex, &bt, pr, steps, out)
+}
+
+/// `dst[i] = fastmath::ln(src[i] a + b)` (the same bits; eight at a time with AVX2): the
+/// log-domain texture's texels.
+pub fn ln_affine(src: &[f32], a: f32, b: f32, dst: &mut [f32]) {
+    assert_eq!(src.len(), dst.len());
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        done = unsafe { avx2::ln_affine(src, a, b, dst) };
+    }
+    for (d, &s) in dst[done..].iter_mut().zip(&src[done..]) {
+        *d = fastmath::ln(s * a + b);
+    }
 }
 
 /// The same kernels in AVX2 intrinsics, operation for operation, and the lane load / store
@@ -834,6 +872,22 @@ pub(crate) mod avx2 {
         )
     }
 
+    /// [`super::ln_affine`] of the leading multiple of eight; returns how many were done.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn ln_affine(src: &[f32], a: f32, b: f32, dst: &mut [f32]) -> usize {
+        let (va, vb) = (_mm256_set1_ps(a), _mm256_set1_ps(b));
+        let n = src.len() / LANES * LANES;
+        for (d, s) in dst[..n]
+            .chunks_exact_mut(LANES)
+            .zip(src[..n].chunks_exact(LANES))
+        {
+            let d: &mut [f32; LANES] = d.try_into().expect("eight");
+            let s: &[f32; LANES] = s.try_into().expect("eight");
+            st(d, ln8(_mm256_add_ps(_mm256_mul_ps(ld(s), va), vb)));
+        }
+        n
+    }
+
     /// `fastmath::exp`.
     #[inline]
     #[target_feature(enable = "avx2")]
@@ -893,19 +947,27 @@ pub(crate) mod avx2 {
     ) {
         let (env, dark) = (_mm256_set1_ps(pr.env), _mm256_set1_ps(pr.dark));
         let (k_bw, f_max) = (_mm256_set1_ps(pr.k_bw), _mm256_set1_ps(pr.f_max));
+        let x_fast = _mm256_set1_ps(pr.x_fast());
         let one = _mm256_set1_ps(1.0);
         for (s, o) in steps.iter().zip(out.iter_mut()) {
             let refl = reflect!(tex, ln, s.pose);
-            let inten = _mm256_add_ps(_mm256_mul_ps(refl, env), dark);
-            st(&mut o.inten, inten);
-            st(&mut o.x, ln8(inten));
-            let fc = _mm256_mul_ps(k_bw, inten);
-            let fast = _mm256_cmp_ps::<_CMP_GE_OQ>(fc, f_max);
+            let (inten, fast) = if pr.log_texels {
+                st(&mut o.x, refl);
+                (refl, _mm256_cmp_ps::<_CMP_GE_OQ>(refl, x_fast))
+            } else {
+                let inten = _mm256_add_ps(_mm256_mul_ps(refl, env), dark);
+                st(&mut o.x, ln8(inten));
+                let fc = _mm256_mul_ps(k_bw, inten);
+                (inten, _mm256_cmp_ps::<_CMP_GE_OQ>(fc, f_max))
+            };
             let (e_max, g_max) = (_mm256_set1_ps(s.e_max), _mm256_set1_ps(s.g_max));
             if _mm256_movemask_ps(fast) == 0xff {
                 st(&mut o.e, e_max);
                 st(&mut o.g, g_max);
             } else {
+                // Log texels: `inten` holds `x`, the photocurrent is `e^x`.
+                let inten = if pr.log_texels { exp8(inten) } else { inten };
+                let fc = _mm256_mul_ps(k_bw, inten);
                 let a = _mm256_mul_ps(
                     _mm256_mul_ps(_mm256_set1_ps(std::f32::consts::TAU), fc),
                     _mm256_set1_ps(s.dt),
@@ -927,6 +989,17 @@ mod tests {
     use super::*;
     use crate::render::ground_hit;
     use ftq_core::rng::Rng;
+
+    #[test]
+    fn ln_affine_is_fastmath_ln() {
+        let mut r = Rng::new(8);
+        let src: Vec<f32> = (0..1003).map(|_| r.uniform() as f32).collect();
+        let mut dst = vec![0f32; src.len()];
+        ln_affine(&src, 80.0, 0.01, &mut dst);
+        for (s, d) in src.iter().zip(&dst) {
+            assert_eq!(d.to_bits(), fastmath::ln(s * 80.0 + 0.01).to_bits());
+        }
+    }
 
     /// A texture, poses and eight (bearing, level of detail) lanes.
     type Case = (Texture, Vec<RayPose>, Vec<([f32; 3], f32)>);
@@ -1046,13 +1119,22 @@ mod tests {
                 want
             );
         }
-        // Event-camera input, bright and dark (the cut-off below its maximum).
-        for env in [500.0, 0.5] {
+        // Event-camera input, bright and dark (the cut-off below its maximum), from reflectance
+        // and from log texels (the same texels read as log intensities: all below the fast
+        // cut-off's `ln 10` at 300 Hz / lux, so every lane takes `e^x`; at 2222 Hz / lux the
+        // fast cut-off starts at `x = 0.3`, inside the texels' range).
+        for (env, log_texels, k_bw) in [
+            (500.0, false, 300.0),
+            (0.5, false, 300.0),
+            (1.0, true, 300.0),
+            (1.0, true, 2222.0),
+        ] {
             let pr = Photoreceptor {
                 env,
                 dark: 0.01,
-                k_bw: 300.0,
+                k_bw,
                 f_max: 3000.0,
+                log_texels,
             };
             let steps: Vec<LogStep> = poses
                 .iter()
@@ -1089,23 +1171,33 @@ mod tests {
                 log_generic(&view, &bn, &pr, &steps, &mut want);
                 log_samples_lods(&view, &b8, &lod8, nearest, &pr, &steps, &mut got);
                 for (w, g) in want.iter().zip(&got) {
-                    for (x, y) in [(w.inten, g.inten), (w.x, g.x), (w.e, g.e), (w.g, g.g)] {
+                    for (x, y) in [(w.x, g.x), (w.e, g.e), (w.g, g.g)] {
                         assert_eq!(x.map(f32::to_bits), y.map(f32::to_bits), "{nearest}");
                     }
                 }
             }
             for (k, st) in steps.iter().enumerate() {
                 for i in 0..LANES {
-                    let inten = one(i, st.pose) * env + 0.01;
-                    let fc = 300.0 * inten;
-                    let (e, g) = if fc >= 3000.0 {
+                    let (x, inten) = if log_texels {
+                        let x = one(i, st.pose);
+                        (x, fastmath::exp(x))
+                    } else {
+                        let inten = one(i, st.pose) * env + 0.01;
+                        (fastmath::ln(inten), inten)
+                    };
+                    let fast = if log_texels {
+                        x >= pr.x_fast()
+                    } else {
+                        k_bw * inten >= 3000.0
+                    };
+                    let fc = k_bw * inten;
+                    let (e, g) = if fast {
                         (st.e_max, st.g_max)
                     } else {
                         lowpass_factors(std::f32::consts::TAU * fc * st.dt)
                     };
                     for o in [&a[k], &b[k]] {
-                        assert_eq!(o.inten[i].to_bits(), inten.to_bits());
-                        assert_eq!(o.x[i].to_bits(), fastmath::ln(inten).to_bits());
+                        assert_eq!(o.x[i].to_bits(), x.to_bits());
                         assert_eq!(
                             (o.e[i].to_bits(), o.g[i].to_bits()),
                             (e.to_bits(), g.to_bits())

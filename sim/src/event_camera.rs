@@ -78,6 +78,24 @@
 //! detail moves with the height and the tilt only (a 0.5 m/s climb at 2 m moves it by ~0.002 per
 //! 5 ms packet), so few pixels switch per packet.
 //!
+//! # Log-domain texture (`log_texture = true`, default)
+//!
+//! The illuminance `E_env` of a world is constant, so `x = ln(rho E_env + I_dark)` is a function
+//! of the texel alone: the camera builds, once per texture and illuminance, a copy of the mip
+//! pyramid whose texels are `ln(rho E_env + I_dark)` of the reflectance texels (the same f32
+//! `ln` the per-sample path uses, [`crate::world::Texture::log_intensity`], ~10 ms) and reads
+//! `x` from it with the same bilinear filter. No `ln` per sample; the photocurrent `I = e^x`
+//! is needed only where the cut-off is below its maximum (`x < ln(f_max / k_bw)`, dark
+//! patches) and for the shot-noise rate of a noise candidate. At texel centres `x` is the same
+//! number as before; between them the pixel now interpolates the log intensity instead of
+//! taking the `ln` of the interpolated reflectance (a geometric instead of an arithmetic blend
+//! of neighbouring texels, which the mip level keeps at most about one pixel apart). The pixel
+//! model above is unchanged: `x` is still the log of the photocurrent of the pixel's ground
+//! patch, filtered at the pixel's footprint. Measured (noise-free, 20 rad/s, 20 ms,
+//! `examples/sampling_check.rs 20 20 1` vs `... 0`): events +0.03 % at 1 px per sample (379 970
+//! -> 380 095), +0.05 % at 0.5 px (376 450 -> 376 637); sampling convergence (1 px vs 0.5 px)
+//! 0.92 % (was 0.93 %). `log_texture = false` keeps the `ln` of every reflectance read.
+//!
 //! # Constants (defaults)
 //!
 //! | constant | value | source |
@@ -97,6 +115,7 @@
 //! | `tile_px` | 16 px | tile side of the adaptive schedule (22 x 17 tiles on the 346 x 260 array: fine enough to follow the radial growth of a spin's motion, coarse enough that the corner motions cost little) |
 //! | `max_samples_per_packet` | 4000 | guard against absurd motion |
 //! | `trilinear` | false | one mip level per pixel and packet (see above): +0.5 % events against the trilinear reads, ~12 % less CPU |
+//! | `log_texture` | true | log-domain texture (see above): +0.03 % events against the `ln` of the reflectance reads, ~7 % less CPU |
 
 use crate::batch::{
     Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, lods, log_samples, log_samples_lods,
@@ -106,7 +125,7 @@ use crate::error::{SimError, invalid, non_negative, positive};
 use crate::event_pixel::{Interval, Pixel, PixelConsts, TileOut, run_lanes};
 use crate::fastmath;
 use crate::render::{BodyPose, CameraGeometry, PoseHistory, RayPose, TileGrid, ground_hit};
-use crate::world::World;
+use crate::world::{Texture, World};
 use ftq_core::msg::{CameraInfo, Event};
 use ftq_core::rng::Rng;
 use ftq_core::time::Nanos;
@@ -154,6 +173,10 @@ pub struct EventCameraParams {
     /// Blend the two nearest mip levels per pixel (trilinear, the frame camera's filter); the
     /// default reads the nearest level only (half the texel reads; see the module docs).
     pub trilinear: bool,
+    /// Read the log intensity from a log-domain copy of the texture (`ln(rho E + I_dark)` per
+    /// texel, built once per illuminance; default) instead of the `ln` of every reflectance
+    /// read (see the module docs).
+    pub log_texture: bool,
 }
 
 pub use crate::render::Sampling;
@@ -179,6 +202,7 @@ impl Default for EventCameraParams {
             sampling: Sampling::Adaptive,
             tile_px: 16,
             trilinear: false,
+            log_texture: true,
         }
     }
 }
@@ -277,10 +301,20 @@ pub struct EventCamera {
     drop_rng: Rng,
     /// Layout of the packed event records.
     key: crate::radix::EventKey,
+    /// The log-domain texture (`log_texture`), with the texture and illuminance it is of.
+    log_tex: Option<LogTexture>,
     /// Origin of the internal clock (ns) and the time of the last sample.
     origin_ns: Option<Nanos>,
     last_ns: Nanos,
     last_stats: PacketStats,
+}
+
+/// A log-domain texture and the reflectance texture and illuminance it was built from.
+#[derive(Debug, Clone)]
+struct LogTexture {
+    of: Texture,
+    env_bits: u32,
+    tex: Texture,
 }
 
 /// Subdivision of the probe schedule into the global grid the tiles pick their instants from.
@@ -336,6 +370,7 @@ impl EventCamera {
         Ok(EventCamera {
             drop_rng: rng.fork(1),
             key: crate::radix::EventKey::for_size(w, h),
+            log_tex: None,
             params,
             geom,
             tiles,
@@ -371,11 +406,36 @@ impl EventCamera {
         self.origin_ns.map(|_| self.last_ns)
     }
 
+    /// The texture the pixels read: the world's reflectance, or (`log_texture`) its log-domain
+    /// copy at the world's illuminance, built on first use and again only when the texture or
+    /// the illuminance changes.
+    fn input_texture(&mut self, world: &World) -> Texture {
+        if !self.params.log_texture {
+            return world.texture.clone();
+        }
+        let env = world.env_lux as f32;
+        if let Some(l) = &self.log_tex {
+            if l.env_bits == env.to_bits() && l.of.same_texels(&world.texture) {
+                return l.tex.clone();
+            }
+        }
+        let tex = world
+            .texture
+            .log_intensity(env, self.params.dark_current_lux as f32);
+        self.log_tex = Some(LogTexture {
+            of: world.texture.clone(),
+            env_bits: env.to_bits(),
+            tex: tex.clone(),
+        });
+        tex
+    }
+
     /// First call: every pixel adapted to the scene at `pose` (no events).
     fn initialize(&mut self, pose: &BodyPose, world: &World, t_ns: Nanos) {
         let period = world.texture.period_m();
         let rp = self.geom.ray_pose(pose, period);
-        let tex = &world.texture;
+        let tex = &self.input_texture(world);
+        let log_texels = self.params.log_texture;
         let (env, dark) = (world.env_lux as f32, self.params.dark_current_lux as f32);
         let w = self.geom.width();
         let ts = self.params.tile_px;
@@ -402,7 +462,11 @@ impl EventCamera {
                     }
                     None => tex.mean() as f32,
                 };
-                let xl = fastmath::ln(refl * env + dark);
+                let xl = if log_texels {
+                    refl
+                } else {
+                    fastmath::ln(refl * env + dark)
+                };
                 let p = &mut tile.pixels[k];
                 p.x = xl;
                 p.y = xl;
@@ -506,7 +570,7 @@ impl EventCamera {
             .collect();
         let pose_lod = self.geom.ray_pose(&pose_end, period);
 
-        let tex = &world.texture;
+        let tex = &self.input_texture(world);
         let params = &self.params;
         let origin_s = |t: Nanos| (t - origin) as f64 * 1e-9;
         let ts: Vec<f64> = times.iter().map(|&t| origin_s(t)).collect();
@@ -544,6 +608,7 @@ impl EventCamera {
             dark,
             k_bw,
             f_max,
+            log_texels: params.log_texture,
         };
 
         let outs: Vec<TileOut> = self
@@ -795,6 +860,33 @@ mod tests {
             "{} nearest vs {} trilinear ({rel})",
             a.len(),
             b.len()
+        );
+    }
+
+    #[test]
+    fn log_texture_stays_close_to_the_ln_of_the_reflectance_reads() {
+        let linear = EventCameraParams {
+            log_texture: false,
+            ..EventCameraParams::noise_free()
+        };
+        let (a, _) = run(EventCameraParams::noise_free(), 500.0, 20.0, 10);
+        let (b, _) = run(linear, 500.0, 20.0, 10);
+        assert_ne!(a, b, "the option changes the input");
+        let rel = (a.len() as f64 - b.len() as f64).abs() / b.len() as f64;
+        assert!(rel < 0.01, "{} log vs {} linear ({rel})", a.len(), b.len());
+        // In the dark the cut-off is below its maximum (the `e^x` path) and noise is on.
+        let dark_lin = EventCameraParams {
+            log_texture: false,
+            ..Default::default()
+        };
+        let (c, _) = run(EventCameraParams::default(), 1.0, 20.0, 10);
+        let (d, _) = run(dark_lin, 1.0, 20.0, 10);
+        let rel = (c.len() as f64 - d.len() as f64).abs() / d.len() as f64;
+        assert!(
+            rel < 0.02,
+            "{} log vs {} linear at 1 lux ({rel})",
+            c.len(),
+            d.len()
         );
     }
 

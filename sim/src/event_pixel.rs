@@ -103,14 +103,15 @@ impl<'a> LazyRng<'a> {
 }
 
 impl Pixel {
-    /// Advance over interval `iv` with input `(I, ln I)` at its end and low-pass factors
-    /// `(E, G)`; events go to `out` at pixel `(xi, yi)`.
+    /// Advance over interval `iv` with input `x = ln I` at its end and low-pass factors
+    /// `(E, G)`; events go to `out` at pixel `(xi, yi)`. The photocurrent `I = e^x` of the
+    /// shot-noise rate is evaluated only for a noise candidate.
     #[inline]
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
         iv: &Interval,
-        (inten, x1, e, g): (f32, f32, f32, f32),
+        (x1, e, g): (f32, f32, f32),
         c: &PixelConsts,
         rng: &mut LazyRng,
         out: &mut TileOut,
@@ -162,7 +163,7 @@ impl Pixel {
         while st.next_noise <= tb {
             let rng = rng.get();
             let te = st.next_noise.max(ta);
-            let i_lux = inten as f64;
+            let i_lux = crate::fastmath::exp(x1) as f64;
             let keep = 1.0 + (c.fac - 1.0) * i_lux / (i_lux + c.half);
             if rng.uniform() < keep && te >= st.refractory_until {
                 let pol = rng.uniform() < 0.5;
@@ -201,7 +202,7 @@ pub(crate) fn run_lanes(
     for (l, p) in px.iter_mut().enumerate() {
         let mut rng = LazyRng::new(base, stream0 + l as u64);
         for (iv, inp) in ivs.iter().zip(input) {
-            let v = (inp.inten[l], inp.x[l], inp.e[l], inp.g[l]);
+            let v = (inp.x[l], inp.e[l], inp.g[l]);
             p.step(iv, v, c, &mut rng, out, xi + l as u16, yi);
         }
     }
@@ -341,7 +342,7 @@ mod avx2 {
                     refractory_until: refr[l],
                     next_noise: noise[l],
                 };
-                let v = (inp.inten[l], inp.x[l], inp.e[l], inp.g[l]);
+                let v = (inp.x[l], inp.e[l], inp.g[l]);
                 p.step(iv, v, c, &mut rngs[l], out, xi + l as u16, yi);
                 (x[l], y[l], yr[l]) = (p.x, p.y, p.y_ref);
                 (refr[l], noise[l]) = (p.refractory_until, p.next_noise);
@@ -388,8 +389,7 @@ mod tests {
             t += dt;
             let mut s = LogSample::default();
             for l in 0..LANES {
-                s.inten[l] = (1.0 + 50.0 * r.uniform()) as f32;
-                s.x[l] = s.inten[l].ln();
+                s.x[l] = ((1.0 + 50.0 * r.uniform()) as f32).ln();
                 s.e[l] = r.uniform() as f32;
                 s.g[l] = r.uniform() as f32;
             }
@@ -414,7 +414,7 @@ mod tests {
             for (l, p) in b.iter_mut().enumerate() {
                 let mut rng = LazyRng::new(&base, 7 + l as u64);
                 for (iv, inp) in ivs.iter().zip(&input) {
-                    let v = (inp.inten[l], inp.x[l], inp.e[l], inp.g[l]);
+                    let v = (inp.x[l], inp.e[l], inp.g[l]);
                     p.step(iv, v, &c, &mut rng, &mut ob, 3 + l as u16, 4);
                 }
             }

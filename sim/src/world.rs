@@ -598,6 +598,32 @@ impl Texture {
         self.sample_lod(xw, yw, self.lod(footprint_m as f32))
     }
 
+    /// The log-domain texture of a constant illuminance: every texel of every level is
+    /// `ln(rho E + I_dark)` of this texture's `rho` (with [`crate::fastmath::ln`], the f32 steps
+    /// of the event camera's input), the mean `ln(rho_mean E + I_dark)`. Reading it bilinearly
+    /// interpolates the log intensity between texel centres (where it equals the reflectance
+    /// read's `ln`) instead of taking the `ln` of the interpolated reflectance; see
+    /// [`crate::event_camera`] for what this changes.
+    pub fn log_intensity(&self, env_lux: f32, dark_lux: f32) -> Texture {
+        use rayon::prelude::*;
+        let ln = |r: f32| crate::fastmath::ln(r * env_lux + dark_lux);
+        let mut data = vec![0f32; self.data.len()];
+        data.par_chunks_mut(1 << 16)
+            .zip(self.data.par_chunks(1 << 16))
+            .for_each(|(d, s)| crate::batch::ln_affine(s, env_lux, dark_lux, d));
+        Texture {
+            texel_m: self.texel_m,
+            levels: self.levels.clone(),
+            data: data.into(),
+            mean: ln(self.mean as f32) as f64,
+        }
+    }
+
+    /// Whether `other` shares this texture's texels (a clone or the same cached build).
+    pub fn same_texels(&self, other: &Texture) -> bool {
+        Arc::ptr_eq(&self.data, &other.data)
+    }
+
     /// Periods of the texture in x and y (m).
     pub fn period_m(&self) -> (f64, f64) {
         (
