@@ -27,31 +27,40 @@
 //! gyro-predicted rotation, see [`crate::predict`]): it solves `J(v + A x) ~ I(u + x)` for the
 //! translation `v` only, with `A` fixed. The Gauss-Newton step uses the template gradient mapped
 //! into the new image, `g = A^-T grad I` (inverse-compositional style: `G` is computed once per
-//! level). Sampling of `J` is bilinear in `f32`. Each pyramid level may use its own window size
-//! (the paper: 24 px and 16 px patches on 2 levels).
+//! level). Each pyramid level may use its own window size (the paper: 24 px and 16 px patches
+//! on 2 levels).
+//!
+//! The warped template (`template_warped`) resamples only intensities: the window plus a 1 px
+//! border, `(W + 2)^2` samples at `u + A^-1 d`, by fixed-point bilinear interpolation
+//! (positions stepped in 16.16 fixed point from one rounded origin and two rounded steps,
+//! fractions rounded to 1/128 px, weights `(128 - a)(128 - b)`, `a (128 - b)`, `(128 - a) b`,
+//! `a b` summing to `2^14`, intensity x 32 rounded as `(sum + 2^8) >> 9`). Its gradients are
+//! the Scharr derivatives of that warped patch, `(3 (dt + db) + 10 dm + 16) >> 5` on the
+//! intensities x 32: the gradient of `T(d) = I(u + A^-1 d)` is `A^-T grad I` (chain rule), so
+//! the mapped gradient comes out directly and the previous image's derivatives are not read.
+//! Until 2026-12-14 the template interpolated the previous image's intensities and Scharr
+//! derivatives in `f32` at each of the `W^2` samples and mapped the derivatives by `A^-T`
+//! (3 interpolations and a 2 x 2 product per sample instead of one integer interpolation);
+//! the change moves tracked points by a median 0.002 px on the bench's rotated EuRoC frame
+//! (median error against the true rotation 0.0167 px, was 0.0153; test
+//! `warped_patch_template_tracks_like_the_gradient_warp`).
 //!
 //! ## Speed
 //! On x86_64 CPUs with AVX2, hand-written kernels (module `avx2`) build the templates (fixed
-//! point: `madd` on 16 columns; warped: 8 samples per step, the sample positions of 8 rows per
-//! register) and evaluate the per-iteration residual and the final error (`madd` of the
-//! interpolated differences with the gradients). They perform the same integer and `f32`
-//! operations as the scalar code, so the results are bit-identical (tests compare both
-//! paths, and `examples/digest.rs` hashes the tracker output).
+//! point: `madd` on 16 columns; warped: the patch 8 samples per step with two gathers and
+//! two `madd`, then its Scharr derivatives 16 columns per step) and evaluate the
+//! per-iteration residual and the final error (`madd` of the interpolated differences with the
+//! gradients). They perform the same integer and `f32` operations as the scalar code, so the
+//! results are bit-identical (tests compare both paths, and `examples/digest.rs` hashes the
+//! tracker output).
 //!
-//! The warped template build dominates gyro-aided tracking: bench
-//! `klt_100_warped_rot25deg_templates` (no iterations) takes ~640 us of the ~910 us of
-//! `klt_100_warped_rot25deg` on the AMD EPYC (Zen 1) CI host, and equally long with every read
-//! cache-hot, so it is compute-bound. `llvm-mca -mcpu=znver1` on the main loop of
-//! `avx2::warped_row`: 168 instructions (~181 uops) per 8 samples, 45-66 cycles. Tried on
-//! 2026-12-13, all bit-identical (tests, digest) and measured A/B in one session, none kept:
-//! the buffer index in `f32` instead of `vpmulld`; derivatives converted times `2^16` by a
-//! shift or mask (map scaled by `2^-16`); the upper clamp by the saturating pack; lane
-//! placement without the cross-lane permute; a two-pass loop (indices and fractions first);
-//! one buffer check per template instead of per row: 640 -> 638 us (noise); integer-to-float
-//! through the `2^23` mantissa instead of `cvtdq2ps`: 640 -> 668 us (worse). Positions are
-//! already stepped incrementally along rows; the levels' templates sample different images,
-//! so they cannot share one. A real gain needs fewer operations per sample, e.g. fixed-point
-//! weights with `madd` as in the identity path, which changes the results.
+//! The warped template build dominated gyro-aided tracking: bench
+//! `klt_100_warped_rot25deg_templates` (no iterations) took ~650 us of the ~915 us of
+//! `klt_100_warped_rot25deg` on the AMD EPYC (Zen 1) CI host with the gradient-warping
+//! template (168 instructions per 8 samples by `llvm-mca`; six bit-identical variants were no
+//! faster). The warped patch takes ~430 us of ~715 us. On Zen 1 the patch's 2 x 2 pixel reads
+//! cost the same by two gathers or by 16 scalar loads; gathers are kept (fewer instructions,
+//! faster on later CPUs).
 
 use crate::pyramid::{KltLevel, KltPyramid, Padded};
 
@@ -214,11 +223,8 @@ struct Scratch {
     dy: Vec<i16>,
     /// One row of interpolated, still interleaved `(Ix, Iy)`.
     row: Vec<i32>,
-    /// Start of each row of the warped template, and all its sample positions (row-major).
-    x0: Vec<f32>,
-    y0: Vec<f32>,
-    xs: Vec<f32>,
-    ys: Vec<f32>,
+    /// The warped template's intensities with a 1 px border, `(win + 2)^2`, row-major.
+    patch: Vec<i16>,
 }
 
 impl Scratch {
@@ -228,10 +234,7 @@ impl Scratch {
             dx: vec![0; win * win],
             dy: vec![0; win * win],
             row: vec![0; 2 * win],
-            x0: vec![0.0; win],
-            y0: vec![0.0; win],
-            xs: vec![0.0; win * win],
-            ys: vec![0.0; win * win],
+            patch: vec![0; (win + 2) * (win + 2)],
         }
     }
 }
@@ -476,80 +479,151 @@ fn fixed_row_scalar(
     (s11 as i64, s12 as i64, s22 as i64)
 }
 
-/// One sample of the warped template at `(sx, sy)`: intensity x 32 and the derivative mapped by
-/// `at = A^-T`, rounded (see [`template_warped`]).
-#[inline(always)]
-fn warped_sample(
-    img: &Padded<u8>,
-    deriv: &Padded<[i16; 2]>,
-    origin: isize,
-    sx: f32,
-    sy: f32,
-    at: &[[f32; 2]; 2],
-) -> (i16, i32, i32) {
-    let stride = img.stride;
-    // Inside the checked parallelogram: |s| < 2^24, so the integer floor is exact.
-    let (fx, fy) = (ifloor(sx) as f32, ifloor(sy) as f32);
-    let (a, b) = (sx - fx, sy - fy);
-    let i = (origin + fy as isize * stride as isize + fx as isize) as usize;
-    let (w00, w01, w10, w11) = ((1.0 - a) * (1.0 - b), a * (1.0 - b), (1.0 - a) * b, a * b);
-    let p = &img.data;
-    let v = w00 * p[i] as f32
-        + w01 * p[i + 1] as f32
-        + w10 * p[i + stride] as f32
-        + w11 * p[i + stride + 1] as f32;
-    let d = &deriv.data;
-    let (d00, d01, d10, d11) = (d[i], d[i + 1], d[i + stride], d[i + stride + 1]);
-    let gx = w00 * d00[0] as f32 + w01 * d01[0] as f32 + w10 * d10[0] as f32 + w11 * d11[0] as f32;
-    let gy = w00 * d00[1] as f32 + w01 * d01[1] as f32 + w10 * d10[1] as f32 + w11 * d11[1] as f32;
-    let ix = ifloor(at[0][0] * gx + at[0][1] * gy + 0.5).clamp(-32767, 32767);
-    let iy = ifloor(at[1][0] * gx + at[1][1] * gy + 0.5).clamp(-32767, 32767);
-    ((v * 32.0 + 0.5) as i16, ix, iy)
+/// Fractional bits of the warped template's sample positions (fixed point).
+const POS_BITS: u32 = 16;
+/// Fractional bits of each axis of the warped template's bilinear weights (1/128 px).
+const FRAC_BITS: u32 = 7;
+
+/// The fixed-point sample grid of a warped template with its 1 px border: sample `(r, c)`
+/// (`r, c < win + 2`) lies at `origin + r row_step + c col_step` (each `[x, y]`, divided by
+/// `2^16`) in coordinates of the padded buffer (pixel `(0, 0)` is the buffer's first byte).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct WarpGrid {
+    origin: [i64; 2],
+    row_step: [i64; 2],
+    col_step: [i64; 2],
+    /// Every position fits the AVX2 kernel's `i32` arithmetic (buffer coordinates < 2^15)
+    /// and its 4-byte reads stay inside the buffer.
+    simd_ok: bool,
 }
 
-/// Whether every sample of a row at `(xs, ys)` reads only inside the image and derivative
-/// buffers as the AVX2 kernel does (2 bytes at the sample and one row down, derivative pairs
-/// at the 2 x 2 neighbourhood). Also rejects non-finite positions.
-///
-/// The positions of a row are accumulated by adding one constant step, and rounding is
-/// monotonic (`s + a >= s` for `a >= 0` gives `fl(s + a) >= s`), so each coordinate is
-/// monotonic along the row and its extremes are the two end points.
-#[cfg(target_arch = "x86_64")]
-fn rows_in_buffer(img: &Padded<u8>, deriv: &Padded<[i16; 2]>, xs: &[f32], ys: &[f32]) -> bool {
-    let (Some(&x0), Some(&x1), Some(&y0), Some(&y1)) =
-        (xs.first(), xs.last(), ys.first(), ys.last())
-    else {
-        return false;
-    };
-    let ((xa, xb), (ya, yb)) = ((x0.min(x1), x0.max(x1)), (y0.min(y1), y0.max(y1)));
-    let lim = (1u64 << 24) as f32;
-    // Also false for NaN.
-    if !(xa > -lim && ya > -lim && xb < lim && yb < lim) {
-        return false;
+impl WarpGrid {
+    /// Fixed-point position of patch sample `(r, c)`.
+    #[inline(always)]
+    fn at(&self, r: usize, c: usize) -> (i64, i64) {
+        let (r, c) = (r as i64, c as i64);
+        (
+            self.origin[0] + r * self.row_step[0] + c * self.col_step[0],
+            self.origin[1] + r * self.row_step[1] + c * self.col_step[1],
+        )
     }
-    let pad = img.pad as i64;
-    let (fx0, fx1, fy0, fy1) = (
-        ifloor(xa) as i64,
-        ifloor(xb) as i64,
-        ifloor(ya) as i64,
-        ifloor(yb) as i64,
+}
+
+/// The sample grid of the warped template around `u` (level pixels) for `a_inv = A^-1`, after
+/// checking that every bilinear read of the grid (the 2 x 2 pixels at the floor of each
+/// position) lies inside the padded image. `None` when it does not or an input is not finite.
+///
+/// Rounding: the grid's first sample is `round(2^16 p) + 2^8` and its steps `round(2^16 A^-1 e)`
+/// (computed in `f64`). The `+ 2^8` makes the later truncation to 1/128 px a rounding to the
+/// nearest 1/128 px; stepping adds at most `(win + 1) 2^-16` px of error across the patch.
+fn warp_grid(img: &Padded<u8>, u: [f32; 2], a_inv: [[f32; 2]; 2], win: usize) -> Option<WarpGrid> {
+    let m = a_inv.map(|r| r.map(|v| v as f64));
+    let (ux, uy) = (u[0] as f64 + img.pad as f64, u[1] as f64 + img.pad as f64);
+    let finite = ux.abs() < 1e6 && uy.abs() < 1e6 && m.iter().flatten().all(|v| v.abs() < 1e3);
+    if !finite {
+        // Also false for NaN.
+        return None;
+    }
+    let sc = (1u64 << POS_BITS) as f64;
+    let bias = 1i64 << (POS_BITS - FRAC_BITS - 1);
+    // `f64::round` is a libm call on baseline x86_64: round half away from zero by hand.
+    let fix = |v: f64| {
+        let t = v * sc;
+        (t.abs() + 0.5) as i64 * if t < 0.0 { -1 } else { 1 }
+    };
+    let half = (win as f64 - 1.0) * 0.5 + 1.0;
+    let g = WarpGrid {
+        origin: [
+            fix(ux - (m[0][0] + m[0][1]) * half) + bias,
+            fix(uy - (m[1][0] + m[1][1]) * half) + bias,
+        ],
+        row_step: [fix(m[0][1]), fix(m[1][1])],
+        col_step: [fix(m[0][0]), fix(m[1][0])],
+        simd_ok: false,
+    };
+    // Linear in r and c: every coordinate's extremes are at the corners.
+    let p1 = win + 1;
+    let corners = [g.at(0, 0), g.at(0, p1), g.at(p1, 0), g.at(p1, p1)];
+    let (xa, xb) = (
+        corners.iter().map(|c| c.0).min()?,
+        corners.iter().map(|c| c.0).max()?,
     );
-    let stride = img.stride as i64;
-    let last = (fy1 + 1 + pad) * stride + fx1 + pad;
-    fx0 >= -pad
-        && fy0 >= -pad
-        && img.stride == deriv.stride
-        && img.pad == deriv.pad
-        && last + 1 < img.data.len() as i64
-        && last + 1 < deriv.data.len() as i64
-        && img.data.len() < (1 << 31)
+    let (ya, yb) = (
+        corners.iter().map(|c| c.1).min()?,
+        corners.iter().map(|c| c.1).max()?,
+    );
+    let (pw, ph) = (
+        img.stride as i64,
+        img.data.len() as i64 / img.stride.max(1) as i64,
+    );
+    let (fxa, fxb, fya, fyb) = (
+        xa >> POS_BITS,
+        xb >> POS_BITS,
+        ya >> POS_BITS,
+        yb >> POS_BITS,
+    );
+    if fxa < 0 || fya < 0 || fxb + 1 >= pw || fyb + 1 >= ph {
+        return None;
+    }
+    let last_read = (fyb + 1) * pw + fxb + 3;
+    Some(WarpGrid {
+        simd_ok: pw < (1 << 15) && ph < (1 << 15) && last_read < img.data.len() as i64,
+        ..g
+    })
+}
+
+/// One sample of the warped patch at fixed-point buffer position `(x, y)`: bilinear with the
+/// position rounded to 1/128 px, per-axis fractions `a, b` in 1/128, weights
+/// `(128 - a)(128 - b), a (128 - b), (128 - a) b, a b` (sum `2^14`), intensity x 32 rounded:
+/// `(sum + 2^8) >> 9`. The same integer operations as [`avx2::patch_row`].
+#[inline(always)]
+fn patch_sample(img: &[u8], stride: usize, x: i64, y: i64) -> i16 {
+    let (fx, fy) = ((x >> POS_BITS) as usize, (y >> POS_BITS) as usize);
+    let sh = POS_BITS - FRAC_BITS;
+    let mask = (1 << FRAC_BITS) - 1;
+    let (a, b) = (((x >> sh) & mask) as i32, ((y >> sh) & mask) as i32);
+    let (ia, ib) = ((1 << FRAC_BITS) - a, (1 << FRAC_BITS) - b);
+    let i = fy * stride + fx;
+    ((img[i] as i32 * ia * ib
+        + img[i + 1] as i32 * a * ib
+        + img[i + stride] as i32 * ia * b
+        + img[i + stride + 1] as i32 * a * b
+        + (1 << (2 * FRAC_BITS - 5 - 1)))
+        >> (2 * FRAC_BITS - 5)) as i16
+}
+
+/// Scharr derivatives `(Ix, Iy)` (32 x gradient) at patch pixel `(y + 1, x + 1)` of a patch
+/// of intensities x 32 with `p` columns: `(3 (dt + db) + 10 dm + 16) >> 5` with `dt, dm, db`
+/// the central differences (2 px apart) of the rows above, at and below (and the transposed
+/// form for `Iy`). The same integer operations as [`avx2::patch_scharr_row`].
+#[inline(always)]
+fn patch_scharr(patch: &[i16], p: usize, y: usize, x: usize) -> (i32, i32) {
+    let at = |r: usize, c: usize| patch[r * p + c] as i32;
+    let ix = (3 * ((at(y, x + 2) - at(y, x)) + (at(y + 2, x + 2) - at(y + 2, x)))
+        + 10 * (at(y + 1, x + 2) - at(y + 1, x))
+        + 16)
+        >> 5;
+    let iy = (3 * ((at(y + 2, x) - at(y, x)) + (at(y + 2, x + 2) - at(y, x + 2)))
+        + 10 * (at(y + 2, x + 1) - at(y, x + 1))
+        + 16)
+        >> 5;
+    (ix, iy)
 }
 
 /// Template of the gyro-aided tracker: the previous image resampled at `u + A^-1 d` for the
-/// window offsets `d` of the *next* image, with gradients `A^-T grad I` (so that the
-/// translation-only solver sees a template aligned with the next image). Values use the same
-/// fixed-point scales as OpenCV's (intensity x 32, Scharr derivative); sampling is bilinear in
-/// `f32`. `None` when the warped window leaves the padded image.
+/// window offsets `d` of the *next* image, so that the translation-only solver sees a template
+/// aligned with the next image. Values use OpenCV's fixed-point scales (intensity x 32, Scharr
+/// derivative = 32 x gradient).
+///
+/// Only intensities are resampled: the `(win + 2)^2` patch including a 1 px border, by
+/// fixed-point bilinear interpolation ([`patch_sample`]: positions stepped in 16.16 fixed
+/// point, fractions rounded to 1/128 px, 14-bit weights). The gradients are the Scharr
+/// derivatives of that warped patch ([`patch_scharr`]): by the chain rule the gradient of
+/// `T(d) = I(u + A^-1 d)` is `A^-T grad I`, the mapped gradient the solver needs, so the
+/// previous image's derivatives are not read. (Before 2026-12-14 the Scharr derivatives of the
+/// previous image were interpolated in `f32` and mapped by `A^-T`: 3 bilinear interpolations
+/// and a 2 x 2 product per sample instead of 1; the Scharr smoothing now acts across the
+/// warped rather than the image axes.) `None` when the warped patch leaves the padded image.
 fn template_warped(
     prev: &KltLevel,
     u: [f32; 2],
@@ -559,72 +633,54 @@ fn template_warped(
     simd: bool,
 ) -> Option<(i64, i64, i64)> {
     let img = &prev.img;
-    let deriv = prev
-        .deriv
-        .as_ref()
-        .expect("the previous pyramid of a tracking step needs derivatives");
-    debug_assert!(img.stride == deriv.stride && img.pad == deriv.pad);
-    let half = (win as f32 - 1.0) * 0.5;
-    // All samples lie in the parallelogram spanned by the four warped window corners.
-    let pad = img.pad as f32;
-    for (cx, cy) in [(-half, -half), (half, -half), (-half, half), (half, half)] {
-        let sx = u[0] + a_inv[0][0] * cx + a_inv[0][1] * cy;
-        let sy = u[1] + a_inv[1][0] * cx + a_inv[1][1] * cy;
-        let ok = sx.floor() >= -pad
-            && sy.floor() >= -pad
-            && sx.floor() + 1.0 < img.width as f32 + pad
-            && sy.floor() + 1.0 < img.height as f32 + pad;
-        if !ok {
-            return None;
-        }
-    }
-    let at = [[a_inv[0][0], a_inv[1][0]], [a_inv[0][1], a_inv[1][1]]];
-    let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
-    let stride = img.stride;
-    let origin = img.index(0, 0) as isize;
-    let simd = simd && has_avx2();
-    // The sample positions, row by row accumulated step by step from the row's start.
-    for y in 0..win {
-        let dy = y as f32 - half;
-        s.x0[y] = u[0] - a_inv[0][0] * half + a_inv[0][1] * dy;
-        s.y0[y] = u[1] - a_inv[1][0] * half + a_inv[1][1] * dy;
-    }
-    let mut first = 0;
+    let p = win + 2;
+    let g = warp_grid(img, u, a_inv, win)?;
+    let simd = simd && has_avx2() && g.simd_ok;
     #[cfg(target_arch = "x86_64")]
-    if simd {
-        // SAFETY: AVX2 is present (`has_avx2`); the kernel is safe to call then.
+    if simd && p >= 8 {
+        let n32 = |v: [i64; 2]| [v[0] as i32, v[1] as i32];
+        // SAFETY: AVX2 is present; `warp_grid` checked every read of the grid against the
+        // padded image and that positions fit i32 (`simd_ok`).
         unsafe {
-            first = avx2::positions(&s.x0[..win], a_inv[0][0], win, &mut s.xs);
-            avx2::positions(&s.y0[..win], a_inv[1][0], win, &mut s.ys);
+            avx2::patch(
+                &img.data,
+                img.stride,
+                n32(g.origin),
+                n32(g.row_step),
+                n32(g.col_step),
+                p,
+                &mut s.patch,
+            )
+        };
+        return Some(template_from_patch(win, s, simd));
+    }
+    for r in 0..p {
+        for c in 0..p {
+            let (x, y) = g.at(r, c);
+            s.patch[r * p + c] = patch_sample(&img.data, img.stride, x, y);
         }
     }
-    for y in first..win {
-        let (mut sx, mut sy) = (s.x0[y], s.y0[y]);
-        for x in 0..win {
-            s.xs[y * win + x] = sx;
-            s.ys[y * win + x] = sy;
-            sx += a_inv[0][0];
-            sy += a_inv[1][0];
-        }
-    }
+    Some(template_from_patch(win, s, simd))
+}
+
+/// The template (intensities, Scharr derivatives) and `(sum Ix^2, sum Ix Iy, sum Iy^2)` from
+/// the bordered patch in `s.patch`; AVX2 for whole multiples of 8 columns when `simd`.
+fn template_from_patch(win: usize, s: &mut Scratch, simd: bool) -> (i64, i64, i64) {
+    let p = win + 2;
+    let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
     for y in 0..win {
-        let (xs, ys) = (&s.xs[y * win..(y + 1) * win], &s.ys[y * win..(y + 1) * win]);
         let k = y * win;
         let mut done = 0;
         #[cfg(target_arch = "x86_64")]
-        if simd && win >= 8 && rows_in_buffer(img, deriv, xs, ys) {
+        if simd && win >= 8 {
             done = win / 8 * 8;
-            // SAFETY: AVX2 is present (`has_avx2`); `rows_in_buffer` checked that every
-            // gathered byte and derivative pair of the row lies inside the buffers.
+            // SAFETY: AVX2 is present (the caller checked `has_avx2`).
             let r = unsafe {
-                avx2::warped_row(
-                    &img.data,
-                    &deriv.data,
-                    origin,
-                    stride,
-                    &xs[..done],
-                    &ys[..done],
-                    at,
+                avx2::patch_scharr_row(
+                    &s.patch,
+                    p,
+                    y,
+                    done,
                     &mut s.ival[k..k + done],
                     &mut s.dx[k..k + done],
                     &mut s.dy[k..k + done],
@@ -634,10 +690,11 @@ fn template_warped(
             a12 += r.1;
             a22 += r.2;
         }
+        let _ = simd;
         let (mut r11, mut r12, mut r22) = (0i64, 0i64, 0i64);
         for x in done..win {
-            let (v, ix, iy) = warped_sample(img, deriv, origin, xs[x], ys[x], &at);
-            s.ival[k + x] = v;
+            let (ix, iy) = patch_scharr(&s.patch, p, y, x);
+            s.ival[k + x] = s.patch[(y + 1) * p + x + 1];
             s.dx[k + x] = ix as i16;
             s.dy[k + x] = iy as i16;
             r11 += (ix * ix) as i64;
@@ -648,7 +705,7 @@ fn template_warped(
         a12 += r12;
         a22 += r22;
     }
-    Some((a11, a12, a22))
+    (a11, a12, a22)
 }
 
 /// Solver settings shared by both trackers.
@@ -880,6 +937,23 @@ pub(crate) fn track_warped_with(
     params: &WarpedParams,
     simd: bool,
 ) -> Vec<LkResult> {
+    track_warped_impl(prev, next, seeds, params, simd, template_warped)
+}
+
+/// The warped template builder of [`track_warped_impl`] (a test swaps in the one of before
+/// 2026-12-14 to measure the change).
+type WarpedTemplate =
+    fn(&KltLevel, [f32; 2], [[f32; 2]; 2], usize, &mut Scratch, bool) -> Option<(i64, i64, i64)>;
+
+/// [`track_warped_with`] with the warped template built by `template`.
+fn track_warped_impl(
+    prev: &KltPyramid,
+    next: &KltPyramid,
+    seeds: &[Seed],
+    params: &WarpedParams,
+    simd: bool,
+    template: WarpedTemplate,
+) -> Vec<LkResult> {
     let max_level = params.max_level.min(prev.max_level()).min(next.max_level());
     let wmax = params.max_window().min(prev.pad).min(next.pad).max(3);
     let mut s = Scratch::new(wmax);
@@ -934,7 +1008,7 @@ pub(crate) fn track_warped_with(
                     )
                 })
             } else {
-                template_warped(pl, u, a_inv, win, &mut s, simd)
+                template(pl, u, a_inv, win, &mut s, simd)
             };
             let Some(g) = g else {
                 res.ok = false;
@@ -1102,6 +1176,130 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The warped template of before 2026-12-14 (scalar): the previous image's intensities and
+    /// Scharr derivatives interpolated bilinearly in `f32` at each sample, the derivatives
+    /// mapped by `A^-T` and rounded.
+    fn template_gradient_warp(
+        prev: &KltLevel,
+        u: [f32; 2],
+        a_inv: [[f32; 2]; 2],
+        win: usize,
+        s: &mut Scratch,
+        _simd: bool,
+    ) -> Option<(i64, i64, i64)> {
+        let (img, deriv) = (&prev.img, prev.deriv.as_ref().expect("derivatives"));
+        let half = (win as f32 - 1.0) * 0.5;
+        let pad = img.pad as f32;
+        for (cx, cy) in [(-half, -half), (half, -half), (-half, half), (half, half)] {
+            let sx = u[0] + a_inv[0][0] * cx + a_inv[0][1] * cy;
+            let sy = u[1] + a_inv[1][0] * cx + a_inv[1][1] * cy;
+            let ok = sx.floor() >= -pad
+                && sy.floor() >= -pad
+                && sx.floor() + 1.0 < img.width as f32 + pad
+                && sy.floor() + 1.0 < img.height as f32 + pad;
+            if !ok {
+                return None;
+            }
+        }
+        let at = [[a_inv[0][0], a_inv[1][0]], [a_inv[0][1], a_inv[1][1]]];
+        let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
+        let stride = img.stride;
+        for y in 0..win {
+            let dy = y as f32 - half;
+            let mut sx = u[0] - a_inv[0][0] * half + a_inv[0][1] * dy;
+            let mut sy = u[1] - a_inv[1][0] * half + a_inv[1][1] * dy;
+            for x in 0..win {
+                let (fx, fy) = (sx.floor(), sy.floor());
+                let (a, b) = (sx - fx, sy - fy);
+                let i = img.index(fx as isize, fy as isize);
+                let w = [(1.0 - a) * (1.0 - b), a * (1.0 - b), (1.0 - a) * b, a * b];
+                let nb = [i, i + 1, i + stride, i + stride + 1];
+                let bil = |f: &dyn Fn(usize) -> f32| (0..4).map(|k| w[k] * f(nb[k])).sum::<f32>();
+                let v = bil(&|j| img.data[j] as f32);
+                let gx = bil(&|j| deriv.data[j][0] as f32);
+                let gy = bil(&|j| deriv.data[j][1] as f32);
+                let ix = (at[0][0] * gx + at[0][1] * gy + 0.5).floor() as i32;
+                let iy = (at[1][0] * gx + at[1][1] * gy + 0.5).floor() as i32;
+                let k = y * win + x;
+                s.ival[k] = (v * 32.0 + 0.5) as i16;
+                (s.dx[k], s.dy[k]) = (ix as i16, iy as i16);
+                a11 += (ix * ix) as i64;
+                a12 += (ix * iy) as i64;
+                a22 += (iy * iy) as i64;
+                sx += a_inv[0][0];
+                sy += a_inv[1][0];
+            }
+        }
+        Some((a11, a12, a22))
+    }
+
+    /// The warped-patch template against the one of before 2026-12-14 on the bench's data
+    /// (`klt_100_warped_rot25deg`: a EuRoC V1_01 frame at 376 x 240 and the same frame
+    /// rotated by 25 deg about its centre, 100 FAST features, seeds predicted by the rotation
+    /// 1 px off): both track to within a small fraction of a pixel of each other and of the
+    /// true rotation.
+    #[test]
+    fn warped_patch_template_tracks_like_the_gradient_warp() {
+        let dir = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../shared/data/kimera_vio_euroc/MicroEurocDataset_V1_01/mav0/cam0/data"
+        );
+        let i0 = crate::pyramid::pyr_down(
+            &GrayImage::load(format!("{dir}/1403715275212143104.png")).unwrap(),
+        );
+        let angle = 25f64.to_radians();
+        let (cx, cy) = (
+            (i0.width() as f32 - 1.0) / 2.0,
+            (i0.height() as f32 - 1.0) / 2.0,
+        );
+        let i1 = i0.rotated_about(angle, cx as f64, cy as f64);
+        let (c, s) = (angle.cos() as f32, angle.sin() as f32);
+        let corners = crate::fast::detect(&i0, 18, true);
+        let bp = crate::fast::BucketParams::default();
+        let pts = crate::fast::select_bucketed(&corners, i0.width(), i0.height(), &[], &bp);
+        let (mut seeds, mut truth) = (vec![], vec![]);
+        for p in &pts {
+            let (dx, dy) = (p.x as f32 - cx, p.y as f32 - cy);
+            let q = [cx + c * dx - s * dy, cy + s * dx + c * dy];
+            truth.push(q);
+            seeds.push(Seed {
+                prev: [p.x as f32, p.y as f32],
+                predicted: [q[0] + 0.8, q[1] - 0.6],
+                affine: [[c, -s], [s, c]],
+            });
+        }
+        let (p0, p1) = (
+            KltPyramid::new(&i0, 1, 24, true),
+            KltPyramid::new(&i1, 1, 24, true),
+        );
+        let params = WarpedParams::default();
+        let new = track_warped_impl(&p0, &p1, &seeds, &params, true, template_warped);
+        let old = track_warped_impl(&p0, &p1, &seeds, &params, true, template_gradient_warp);
+        let med = |mut v: Vec<f32>| {
+            v.sort_by(f32::total_cmp);
+            v[v.len() / 2]
+        };
+        let dist =
+            |a: [f32; 2], b: [f32; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+        let both: Vec<usize> = (0..seeds.len())
+            .filter(|&i| new[i].ok && old[i].ok)
+            .collect();
+        let change = med(both.iter().map(|&i| dist(new[i].pos, old[i].pos)).collect());
+        let err_new = med(both.iter().map(|&i| dist(new[i].pos, truth[i])).collect());
+        let err_old = med(both.iter().map(|&i| dist(old[i].pos, truth[i])).collect());
+        let ok = |r: &[LkResult]| r.iter().filter(|r| r.ok).count();
+        eprintln!(
+            "rot25deg: tracked new {} / old {} of {}; median |new - old| {change:.4} px; \
+             median error vs the rotation: new {err_new:.4} px, old {err_old:.4} px",
+            ok(&new),
+            ok(&old),
+            seeds.len()
+        );
+        assert!(both.len() >= 80 && ok(&new) + 2 >= ok(&old));
+        assert!(change < 0.05, "median change {change}");
+        assert!(err_new < err_old + 0.02, "{err_new} vs {err_old}");
     }
 
     #[test]

@@ -26,170 +26,247 @@ fn pack8(v: __m256i) -> __m128i {
     _mm_packs_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v))
 }
 
-/// `a += pairwise products of the i16 lanes of x and y`, widened to `i64`.
-/// Each pair sum fits `i32`: `2 * 32767^2 < 2^31`.
-#[inline]
-#[target_feature(enable = "avx2")]
-fn madd_acc(acc: __m256i, x: __m128i, y: __m128i) -> __m256i {
-    _mm256_add_epi64(acc, _mm256_cvtepi32_epi64(_mm_madd_epi16(x, y)))
-}
-
-/// One row of the warped template (`super::template_warped`) for the sample positions
-/// `xs[k], ys[k]` (`xs.len()` a multiple of 8, at most `iv.len()`), writing intensity x 32 and
-/// the mapped derivatives; returns the row's `(sum ix^2, sum ix iy, sum iy^2)`.
+/// The whole warped patch (`super::patch_sample` for every `(r, c)`, `r, c < p`, `p >= 8`,
+/// row-major into `out[..p * p]`): the fixed-point position of `(r, c)` is
+/// `origin + r row_step + c col_step`. Eight consecutive samples of the row-major patch per
+/// step (a step may wrap to the next row); when `p^2` is not a multiple of 8 the last step
+/// overlaps the one before (the same values are written twice).
+///
+/// Per step: the buffer index `X + Y stride` by one `madd` of the packed integer parts
+/// `(X, Y)` with `(1, stride)`; the weight pairs `((128 - a)(128 - b), a (128 - b))` and
+/// `((128 - a) b, a b)` by 16-bit multiplies of `(128 - a, a)` with `(128 - b, 128 - b)` and
+/// `(b, b)`; 4 bytes at the index and one row down by two gathers, of which the low two of
+/// each lane are used, widened by a byte shuffle; the interpolation by two `madd`.
 ///
 /// # Safety
-/// For every `k`, with `fx = floor(xs[k])`, `fy = floor(ys[k])` and
-/// `i = origin + fy * stride + fx`: `i >= 0`, `i + stride + 1 < img.len()` and
-/// `i + stride + 1 < deriv.len()`; `img.len() < 2^31`. (It reads 2 bytes at `i` and at
-/// `i + stride`, and the derivative pairs at `i, i + 1, i + stride, i + stride + 1`.)
+/// For every sample, with `X = x >> 16`, `Y = y >> 16`: `0 <= x, y < 2^31`,
+/// `X, Y, stride < 2^15` and `Y stride + X + stride + 3 < img.len()`.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn patch(
+    img: &[u8],
+    stride: usize,
+    origin: [i32; 2],
+    row_step: [i32; 2],
+    col_step: [i32; 2],
+    p: usize,
+    out: &mut [i16],
+) {
+    let n = p * p;
+    assert!(p >= 8 && out.len() >= n && stride < (1 << 15));
+    const SH: i32 = (super::POS_BITS - super::FRAC_BITS) as i32;
+    // Positions and columns of the 8 samples from flat index k0.
+    let lanes_at = |k0: usize| {
+        let (mut x, mut y, mut c) = ([0i32; 8], [0i32; 8], [0i32; 8]);
+        for l in 0..8 {
+            let (r, cl) = (((k0 + l) / p) as i32, ((k0 + l) % p) as i32);
+            x[l] = origin[0] + r * row_step[0] + cl * col_step[0];
+            y[l] = origin[1] + r * row_step[1] + cl * col_step[1];
+            c[l] = cl;
+        }
+        // SAFETY: 8 i32 from each 8-element array.
+        unsafe {
+            (
+                _mm256_loadu_si256(x.as_ptr() as *const __m256i),
+                _mm256_loadu_si256(y.as_ptr() as *const __m256i),
+                _mm256_loadu_si256(c.as_ptr() as *const __m256i),
+            )
+        }
+    };
+    let (mut x, mut y, mut col) = lanes_at(0);
+    // Moving 8 samples on: 8 columns, or 8 - p columns and one row when the lane wraps.
+    let eight = _mm256_set1_epi32(8);
+    let last_col = _mm256_set1_epi32(p as i32 - 1);
+    let vp = _mm256_set1_epi32(p as i32);
+    let adv = |s: [i32; 2], i: usize| _mm256_set1_epi32(8 * s[i]);
+    let wrap = |i: usize| _mm256_set1_epi32(row_step[i] - p as i32 * col_step[i]);
+    let (adv_x, adv_y, wrap_x, wrap_y) = (adv(col_step, 0), adv(col_step, 1), wrap(0), wrap(1));
+    let vstride = pair(1, stride as i32);
+    let mask = _mm256_set1_epi32((1 << super::FRAC_BITS) - 1);
+    let one = _mm256_set1_epi32(1 << super::FRAC_BITS);
+    let one2 = pair(1 << super::FRAC_BITS, 1 << super::FRAC_BITS);
+    let round = _mm256_set1_epi32(1 << (2 * super::FRAC_BITS - 5 - 1));
+    // Bytes (p00, p01, p10, p11) of each lane -> i16 pairs (p00, p01) and (p10, p11).
+    let top = _mm256_setr_epi8(
+        0, -128, 1, -128, 4, -128, 5, -128, 8, -128, 9, -128, 12, -128, 13, -128, //
+        0, -128, 1, -128, 4, -128, 5, -128, 8, -128, 9, -128, 12, -128, 13, -128,
+    );
+    let bottom = _mm256_setr_epi8(
+        2, -128, 3, -128, 6, -128, 7, -128, 10, -128, 11, -128, 14, -128, 15, -128, //
+        2, -128, 3, -128, 6, -128, 7, -128, 10, -128, 11, -128, 14, -128, 15, -128,
+    );
+    let base = img.as_ptr();
+    let mut k = 0;
+    loop {
+        let xy = _mm256_blend_epi16::<0b1010_1010>(_mm256_srli_epi32::<16>(x), y);
+        let idx = _mm256_madd_epi16(xy, vstride);
+        let a = _mm256_and_si256(_mm256_srli_epi32::<SH>(x), mask);
+        let b = _mm256_and_si256(_mm256_srli_epi32::<SH>(y), mask);
+        // (128 - a, a) and (b, b) in the 16-bit halves of each lane.
+        let pa = _mm256_add_epi32(_mm256_sub_epi32(_mm256_slli_epi32::<16>(a), a), one);
+        let bb = _mm256_or_si256(b, _mm256_slli_epi32::<16>(b));
+        let w_top = _mm256_mullo_epi16(pa, _mm256_sub_epi16(one2, bb));
+        let w_bottom = _mm256_mullo_epi16(pa, bb);
+        // SAFETY: the caller guarantees 4 readable bytes at i and at i + stride per lane.
+        let g = unsafe {
+            let t = _mm256_i32gather_epi32::<1>(base as *const i32, idx);
+            let b = _mm256_i32gather_epi32::<1>(base.add(stride) as *const i32, idx);
+            _mm256_blend_epi16::<0b1010_1010>(t, _mm256_slli_epi32::<16>(b))
+        };
+        let v = _mm256_add_epi32(
+            _mm256_madd_epi16(_mm256_shuffle_epi8(g, top), w_top),
+            _mm256_madd_epi16(_mm256_shuffle_epi8(g, bottom), w_bottom),
+        );
+        let v =
+            _mm256_srai_epi32::<{ 2 * super::FRAC_BITS as i32 - 5 }>(_mm256_add_epi32(v, round));
+        // SAFETY: k + 8 <= n <= out.len().
+        unsafe { _mm_storeu_si128(out.as_mut_ptr().add(k) as *mut __m128i, pack8(v)) };
+        if k + 8 >= n {
+            break;
+        }
+        k += 8;
+        if k + 8 > n {
+            k = n - 8;
+            (x, y, col) = lanes_at(k);
+            continue;
+        }
+        col = _mm256_add_epi32(col, eight);
+        let m = _mm256_cmpgt_epi32(col, last_col);
+        col = _mm256_sub_epi32(col, _mm256_and_si256(m, vp));
+        x = _mm256_add_epi32(x, _mm256_add_epi32(adv_x, _mm256_and_si256(m, wrap_x)));
+        y = _mm256_add_epi32(y, _mm256_add_epi32(adv_y, _mm256_and_si256(m, wrap_y)));
+    }
+}
+
+/// `3 s + 10 m` of 16 `i16` lanes (`s, m` in column order), `+ 16 >> 5`, as 16 `i16` in column
+/// order (exact in `i32`; `|3 s + 10 m| <= 16 x 8160`).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn scharr_combine16(s: __m256i, m: __m256i) -> __m256i {
+    let w = pair(3, 10);
+    let r = _mm256_set1_epi32(16);
+    let lo = _mm256_srai_epi32::<5>(_mm256_add_epi32(
+        _mm256_madd_epi16(_mm256_unpacklo_epi16(s, m), w),
+        r,
+    ));
+    let hi = _mm256_srai_epi32::<5>(_mm256_add_epi32(
+        _mm256_madd_epi16(_mm256_unpackhi_epi16(s, m), w),
+        r,
+    ));
+    _mm256_packs_epi32(lo, hi)
+}
+
+/// The 8-column form of [`scharr_combine16`].
+#[inline]
+#[target_feature(enable = "avx2")]
+fn scharr_combine8(s: __m128i, m: __m128i) -> __m128i {
+    let w = _mm256_castsi256_si128(pair(3, 10));
+    let r = _mm_set1_epi32(16);
+    let lo = _mm_srai_epi32::<5>(_mm_add_epi32(
+        _mm_madd_epi16(_mm_unpacklo_epi16(s, m), w),
+        r,
+    ));
+    let hi = _mm_srai_epi32::<5>(_mm_add_epi32(
+        _mm_madd_epi16(_mm_unpackhi_epi16(s, m), w),
+        r,
+    ));
+    _mm_packs_epi32(lo, hi)
+}
+
+/// Columns `0..n` (`n` a multiple of 8) of template row `y` from the bordered patch (`p`
+/// columns, `super::patch_scharr`): the intensity at patch pixel `(y + 1, x + 1)` and its
+/// Scharr derivatives; returns the row's `(sum Ix^2, sum Ix Iy, sum Iy^2)`.
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn warped_row(
-    img: &[u8],
-    deriv: &[[i16; 2]],
-    origin: isize,
-    stride: usize,
-    xs: &[f32],
-    ys: &[f32],
-    at: [[f32; 2]; 2],
+pub(super) fn patch_scharr_row(
+    patch: &[i16],
+    p: usize,
+    y: usize,
+    n: usize,
     iv: &mut [i16],
     dx: &mut [i16],
     dy: &mut [i16],
 ) -> (i64, i64, i64) {
-    let n = xs.len();
-    debug_assert!(n.is_multiple_of(8) && ys.len() == n && iv.len() >= n);
-    debug_assert!(dx.len() >= n && dy.len() >= n && img.len() < (1 << 31));
-    let one = _mm256_set1_ps(1.0);
-    let half = _mm256_set1_ps(0.5);
-    let c32 = _mm256_set1_ps(32.0);
-    let (t00, t01) = (_mm256_set1_ps(at[0][0]), _mm256_set1_ps(at[0][1]));
-    let (t10, t11) = (_mm256_set1_ps(at[1][0]), _mm256_set1_ps(at[1][1]));
-    let vstride = _mm256_set1_epi32(stride as i32);
-    let vorigin = _mm256_set1_epi32(origin as i32);
-    let lo_lim = _mm256_set1_epi32(-32767);
-    let hi_lim = _mm256_set1_epi32(32767);
-    let m8 = _mm256_set1_epi32(0xff);
+    assert!(n.is_multiple_of(8) && n + 2 <= p && (y + 3) * p <= patch.len());
+    assert!(iv.len() >= n && dx.len() >= n && dy.len() >= n);
+    let (r0, r1, r2) = (
+        &patch[y * p..],
+        &patch[(y + 1) * p..],
+        &patch[(y + 2) * p..],
+    );
+    // |Ix|, |Iy| <= 4080: each 16 columns add one pair sum (< 2^25) to a lane, which is
+    // flushed into i64 every 64 columns.
     let (mut s11, mut s12, mut s22) = (
         _mm256_setzero_si256(),
         _mm256_setzero_si256(),
         _mm256_setzero_si256(),
     );
-    let mut k = 0;
-    while k < n {
-        // SAFETY: k + 8 <= n <= xs.len() = ys.len().
-        let (sx, sy) = unsafe {
+    let z = _mm256_setzero_si256();
+    let (mut t11, mut t12, mut t22) = (z, z, z);
+    let mut x = 0;
+    while x + 16 <= n {
+        // SAFETY: x + 18 <= n + 2 <= p: 16 values at offsets 0, 1, 2 of each row.
+        let (ix, iy, c) = unsafe {
+            let ld = |r: &[i16], o: usize| _mm256_loadu_si256(r.as_ptr().add(x + o) as _);
+            let (a0, a1, a2) = (ld(r0, 0), ld(r0, 1), ld(r0, 2));
+            let (b0, b1, b2) = (ld(r1, 0), ld(r1, 1), ld(r1, 2));
+            let (c0, c1, c2) = (ld(r2, 0), ld(r2, 1), ld(r2, 2));
+            let sx = _mm256_add_epi16(_mm256_sub_epi16(a2, a0), _mm256_sub_epi16(c2, c0));
+            let sy = _mm256_add_epi16(_mm256_sub_epi16(c0, a0), _mm256_sub_epi16(c2, a2));
             (
-                _mm256_loadu_ps(xs.as_ptr().add(k)),
-                _mm256_loadu_ps(ys.as_ptr().add(k)),
+                scharr_combine16(sx, _mm256_sub_epi16(b2, b0)),
+                scharr_combine16(sy, _mm256_sub_epi16(c1, a1)),
+                b1,
             )
         };
-        let (fx, fy) = (_mm256_floor_ps(sx), _mm256_floor_ps(sy));
-        let (a, b) = (_mm256_sub_ps(sx, fx), _mm256_sub_ps(sy, fy));
-        let idx = _mm256_add_epi32(
-            vorigin,
-            _mm256_add_epi32(
-                _mm256_mullo_epi32(_mm256_cvttps_epi32(fy), vstride),
-                _mm256_cvttps_epi32(fx),
-            ),
-        );
-        let (oma, omb) = (_mm256_sub_ps(one, a), _mm256_sub_ps(one, b));
-        let w00 = _mm256_mul_ps(oma, omb);
-        let w01 = _mm256_mul_ps(a, omb);
-        let w10 = _mm256_mul_ps(oma, b);
-        let w11 = _mm256_mul_ps(a, b);
-        // The 2 x 2 neighbourhoods by scalar loads (cheaper than gathers here): per lane the
-        // byte pair at i and at i + stride, the derivative pairs (i, i + 1) and one row down.
-        let mut lane = [0i32; 8];
-        // SAFETY: 8 i32 into an 8-element array.
-        unsafe { _mm256_storeu_si256(lane.as_mut_ptr() as *mut __m256i, idx) };
-        let (mut q0, mut q1) = ([0u16; 8], [0u16; 8]);
-        let (mut e0, mut e1) = ([0u64; 8], [0u64; 8]);
-        for l in 0..8 {
-            let i = lane[l] as usize;
-            // SAFETY: the caller guarantees i + stride + 1 < img.len() and
-            // i + stride + 1 < deriv.len() (unaligned reads of 2 bytes and 2 pairs).
-            unsafe {
-                q0[l] = (img.as_ptr().add(i) as *const u16).read_unaligned();
-                q1[l] = (img.as_ptr().add(i + stride) as *const u16).read_unaligned();
-                e0[l] = (deriv.as_ptr().add(i) as *const u64).read_unaligned();
-                e1[l] = (deriv.as_ptr().add(i + stride) as *const u64).read_unaligned();
-            }
-        }
-        // SAFETY: reads of the local arrays above (16 bytes each, 64 bytes for e0, e1).
-        let (g0, g1, a0, a1, b0, b1) = unsafe {
-            (
-                _mm256_cvtepu16_epi32(_mm_loadu_si128(q0.as_ptr() as *const __m128i)),
-                _mm256_cvtepu16_epi32(_mm_loadu_si128(q1.as_ptr() as *const __m128i)),
-                _mm256_loadu_si256(e0.as_ptr() as *const __m256i),
-                _mm256_loadu_si256(e0.as_ptr().add(4) as *const __m256i),
-                _mm256_loadu_si256(e1.as_ptr() as *const __m256i),
-                _mm256_loadu_si256(e1.as_ptr().add(4) as *const __m256i),
-            )
-        };
-        // (pair at i, pair at i + 1) per lane -> the pairs at i of lanes 0..8, and at i + 1.
-        let split = |a: __m256i, b: __m256i| -> (__m256i, __m256i) {
-            let (fa, fb) = (_mm256_castsi256_ps(a), _mm256_castsi256_ps(b));
-            // Lanes (0, 1, 4, 5 | 2, 3, 6, 7); the 64-bit permute restores 0..8.
-            let even = _mm256_castps_si256(_mm256_shuffle_ps::<0b10_00_10_00>(fa, fb));
-            let odd = _mm256_castps_si256(_mm256_shuffle_ps::<0b11_01_11_01>(fa, fb));
-            (
-                _mm256_permute4x64_epi64::<0b11_01_10_00>(even),
-                _mm256_permute4x64_epi64::<0b11_01_10_00>(odd),
-            )
-        };
-        let ((d00, d01), (d10, d11)) = (split(a0, a1), split(b0, b1));
-        let byte = |g: __m256i, sh: i32| -> __m256 {
-            let v = if sh == 0 {
-                g
-            } else {
-                _mm256_srli_epi32::<8>(g)
-            };
-            _mm256_cvtepi32_ps(_mm256_and_si256(v, m8))
-        };
-        let (p00, p01, p10, p11) = (byte(g0, 0), byte(g0, 8), byte(g1, 0), byte(g1, 8));
-        let bil = |v00: __m256, v01: __m256, v10: __m256, v11: __m256| -> __m256 {
-            _mm256_add_ps(
-                _mm256_add_ps(
-                    _mm256_add_ps(_mm256_mul_ps(w00, v00), _mm256_mul_ps(w01, v01)),
-                    _mm256_mul_ps(w10, v10),
-                ),
-                _mm256_mul_ps(w11, v11),
-            )
-        };
-        let v = bil(p00, p01, p10, p11);
-        // Little-endian `[i16; 2]`: the low half is the x derivative.
-        let lo16 =
-            |d: __m256i| _mm256_cvtepi32_ps(_mm256_srai_epi32::<16>(_mm256_slli_epi32::<16>(d)));
-        let hi16 = |d: __m256i| _mm256_cvtepi32_ps(_mm256_srai_epi32::<16>(d));
-        let gx = bil(lo16(d00), lo16(d01), lo16(d10), lo16(d11));
-        let gy = bil(hi16(d00), hi16(d01), hi16(d10), hi16(d11));
-        let map = |c0: __m256, c1: __m256| -> __m256i {
-            let t = _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(c0, gx), _mm256_mul_ps(c1, gy)),
-                half,
-            );
-            let i = _mm256_cvttps_epi32(_mm256_floor_ps(t));
-            _mm256_min_epi32(_mm256_max_epi32(i, lo_lim), hi_lim)
-        };
-        let ix = pack8(map(t00, t01));
-        let iy = pack8(map(t10, t11));
-        let ival = pack8(_mm256_cvttps_epi32(_mm256_add_ps(
-            _mm256_mul_ps(v, c32),
-            half,
-        )));
-        // SAFETY: k + 8 <= n <= the lengths of iv, dx, dy.
+        // SAFETY: x + 16 <= n <= the output lengths.
         unsafe {
-            _mm_storeu_si128(iv.as_mut_ptr().add(k) as *mut __m128i, ival);
-            _mm_storeu_si128(dx.as_mut_ptr().add(k) as *mut __m128i, ix);
-            _mm_storeu_si128(dy.as_mut_ptr().add(k) as *mut __m128i, iy);
+            _mm256_storeu_si256(iv.as_mut_ptr().add(x) as *mut __m256i, c);
+            _mm256_storeu_si256(dx.as_mut_ptr().add(x) as *mut __m256i, ix);
+            _mm256_storeu_si256(dy.as_mut_ptr().add(x) as *mut __m256i, iy);
         }
-        s11 = madd_acc(s11, ix, ix);
-        s12 = madd_acc(s12, ix, iy);
-        s22 = madd_acc(s22, iy, iy);
-        k += 8;
+        s11 = _mm256_add_epi32(s11, _mm256_madd_epi16(ix, ix));
+        s12 = _mm256_add_epi32(s12, _mm256_madd_epi16(ix, iy));
+        s22 = _mm256_add_epi32(s22, _mm256_madd_epi16(iy, iy));
+        x += 16;
+        if x % 64 == 0 {
+            (t11, t12, t22) = (
+                widen_add(t11, s11),
+                widen_add(t12, s12),
+                widen_add(t22, s22),
+            );
+            (s11, s12, s22) = (z, z, z);
+        }
     }
-    (hsum_i64(s11), hsum_i64(s12), hsum_i64(s22))
+    if x + 8 <= n {
+        // SAFETY: x + 10 <= n + 2 <= p: 8 values at offsets 0, 1, 2 of each row.
+        let (ix, iy, c) = unsafe {
+            let ld = |r: &[i16], o: usize| _mm_loadu_si128(r.as_ptr().add(x + o) as _);
+            let (a0, a1, a2) = (ld(r0, 0), ld(r0, 1), ld(r0, 2));
+            let (b0, b1, b2) = (ld(r1, 0), ld(r1, 1), ld(r1, 2));
+            let (c0, c1, c2) = (ld(r2, 0), ld(r2, 1), ld(r2, 2));
+            let sx = _mm_add_epi16(_mm_sub_epi16(a2, a0), _mm_sub_epi16(c2, c0));
+            let sy = _mm_add_epi16(_mm_sub_epi16(c0, a0), _mm_sub_epi16(c2, a2));
+            (
+                scharr_combine8(sx, _mm_sub_epi16(b2, b0)),
+                scharr_combine8(sy, _mm_sub_epi16(c1, a1)),
+                b1,
+            )
+        };
+        // SAFETY: x + 8 <= n <= the output lengths.
+        unsafe {
+            _mm_storeu_si128(iv.as_mut_ptr().add(x) as *mut __m128i, c);
+            _mm_storeu_si128(dx.as_mut_ptr().add(x) as *mut __m128i, ix);
+            _mm_storeu_si128(dy.as_mut_ptr().add(x) as *mut __m128i, iy);
+        }
+        s11 = _mm256_add_epi32(s11, _mm256_zextsi128_si256(_mm_madd_epi16(ix, ix)));
+        s12 = _mm256_add_epi32(s12, _mm256_zextsi128_si256(_mm_madd_epi16(ix, iy)));
+        s22 = _mm256_add_epi32(s22, _mm256_zextsi128_si256(_mm_madd_epi16(iy, iy)));
+    }
+    (
+        hsum_i64(widen_add(t11, s11)),
+        hsum_i64(widen_add(t12, s12)),
+        hsum_i64(widen_add(t22, s22)),
+    )
 }
 
 /// Broadcast the `i16` pair `(lo, hi)` to every 32-bit lane (the operand of `madd` against
@@ -554,76 +631,4 @@ pub(super) fn fixed_row(
         hsum_i64(widen_add(z, s12)),
         hsum_i64(widen_add(z, s22)),
     )
-}
-
-/// Transpose 8 x 8 `f32` (`c[j]` lane `i` -> result `i` lane `j`).
-#[inline]
-#[target_feature(enable = "avx2")]
-fn transpose8(c: [__m256; 8]) -> [__m256; 8] {
-    let t0 = _mm256_unpacklo_ps(c[0], c[1]);
-    let t1 = _mm256_unpackhi_ps(c[0], c[1]);
-    let t2 = _mm256_unpacklo_ps(c[2], c[3]);
-    let t3 = _mm256_unpackhi_ps(c[2], c[3]);
-    let t4 = _mm256_unpacklo_ps(c[4], c[5]);
-    let t5 = _mm256_unpackhi_ps(c[4], c[5]);
-    let t6 = _mm256_unpacklo_ps(c[6], c[7]);
-    let t7 = _mm256_unpackhi_ps(c[6], c[7]);
-    let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
-    let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
-    let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
-    let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
-    let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
-    let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
-    let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
-    let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
-    [
-        _mm256_permute2f128_ps::<0x20>(u0, u4),
-        _mm256_permute2f128_ps::<0x20>(u1, u5),
-        _mm256_permute2f128_ps::<0x20>(u2, u6),
-        _mm256_permute2f128_ps::<0x20>(u3, u7),
-        _mm256_permute2f128_ps::<0x31>(u0, u4),
-        _mm256_permute2f128_ps::<0x31>(u1, u5),
-        _mm256_permute2f128_ps::<0x31>(u2, u6),
-        _mm256_permute2f128_ps::<0x31>(u3, u7),
-    ]
-}
-
-/// Sample positions of `rows` template rows of `win` columns, row-major into `out`: row `r`
-/// starts at `start[r]` and each next column adds `step` once (the scalar code's chain
-/// `s <- s + step`, evaluated for 8 rows at a time in the lanes of one register, then
-/// transposed; the values are the same). Rows past the last multiple of 8 are left to the
-/// caller; returns how many rows were written.
-#[target_feature(enable = "avx2")]
-pub(super) fn positions(start: &[f32], step: f32, win: usize, out: &mut [f32]) -> usize {
-    let rows = start.len() / 8 * 8;
-    assert!(out.len() >= start.len() * win);
-    let vstep = _mm256_set1_ps(step);
-    for g in (0..rows).step_by(8) {
-        // SAFETY: g + 8 <= rows <= start.len().
-        let mut v = unsafe { _mm256_loadu_ps(start.as_ptr().add(g)) };
-        let mut c = 0;
-        while c < win {
-            let mut cols = [_mm256_setzero_ps(); 8];
-            for col in cols.iter_mut() {
-                *col = v;
-                v = _mm256_add_ps(v, vstep);
-            }
-            let t = transpose8(cols);
-            let n = (win - c).min(8);
-            for (r, row) in t.iter().enumerate() {
-                let o = (g + r) * win + c;
-                if n == 8 {
-                    // SAFETY: o + 8 <= (g + r + 1) * win <= out.len().
-                    unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(o), *row) };
-                } else {
-                    let mut tmp = [0.0f32; 8];
-                    // SAFETY: 8 floats into an 8-element array.
-                    unsafe { _mm256_storeu_ps(tmp.as_mut_ptr(), *row) };
-                    out[o..o + n].copy_from_slice(&tmp[..n]);
-                }
-            }
-            c += 8;
-        }
-    }
-    rows
 }
