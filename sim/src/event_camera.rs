@@ -718,11 +718,20 @@ impl EventCamera {
                 match keep {
                     None => ks.iter().map(|&k| key.unpack(k, base)).collect(),
                     Some(keep) => {
+                        // `uniform() < keep` without a branch per event: `uniform()` is
+                        // `(u >> 11) 2^-53`, so it is below `keep` exactly when `u >> 11` is
+                        // below `ceil(keep 2^53)`; every event is written and the count
+                        // advances only for the kept ones.
                         let mut rng = drop_base.fork(r as u64);
-                        ks.iter()
-                            .filter(|_| rng.uniform() < keep)
-                            .map(|&k| key.unpack(k, base))
-                            .collect()
+                        let limit = (keep * (1u64 << 53) as f64).ceil() as u64;
+                        let mut kept = vec![key.unpack(0, base); ks.len()];
+                        let mut j = 0;
+                        for &k in ks {
+                            kept[j] = key.unpack(k, base);
+                            j += ((rng.next_u64() >> 11) < limit) as usize;
+                        }
+                        kept.truncate(j);
+                        kept
                     }
                 }
             })

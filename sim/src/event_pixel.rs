@@ -247,6 +247,78 @@ mod avx2 {
         ))
     }
 
+    /// The crossing of lanes `lanes` (free at the interval's start, a crossing of `y1` against
+    /// the leaked reference `r1`, `d = y1 - r1`, no noise candidate): the ON / OFF target, the
+    /// interpolated time `te`, the reset end `te + refr`. Lanes whose reset ends at or after
+    /// `tb` are done (one event, their reset end written to `refr`) and returned as a mask;
+    /// the others are left to the one-pixel step.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn one_crossing(
+        (y0, y1, r1, d): (__m256, __m256, __m256, __m256),
+        (vcon, vcoff): (__m256, __m256),
+        iv: &Interval,
+        c: &PixelConsts,
+        lanes: i32,
+        refr: &mut [f64; LANES],
+        out: &mut TileOut,
+        xi: u16,
+        yi: u16,
+    ) -> i32 {
+        let one = _mm256_set1_ps(1.0);
+        let on = _mm256_cmp_ps::<_CMP_GE_OQ>(d, vcon);
+        let target = _mm256_blendv_ps(_mm256_sub_ps(r1, vcoff), _mm256_add_ps(r1, vcon), on);
+        let dy = _mm256_sub_ps(y1, y0);
+        // clamp((target - y0) / dy, 0, 1) where |dy| > 1e-12, else 1.
+        let q = _mm256_div_ps(_mm256_sub_ps(target, y0), dy);
+        let q = _mm256_min_ps(_mm256_max_ps(q, _mm256_setzero_ps()), one);
+        let abs = _mm256_andnot_ps(_mm256_set1_ps(-0.0), dy);
+        let frac = _mm256_blendv_ps(
+            one,
+            q,
+            _mm256_cmp_ps::<_CMP_GT_OQ>(abs, _mm256_set1_ps(1e-12)),
+        );
+        // te = max(ta + (tb - ta) frac, refractory_until); reset end te + refr.
+        let (ta, tb) = (_mm256_set1_pd(iv.ta), _mm256_set1_pd(iv.tb));
+        let span = _mm256_sub_pd(tb, ta);
+        let (r_lo, r_hi) = ld_pd(refr);
+        let te = |f: __m128, r: __m256d| {
+            _mm256_max_pd(
+                _mm256_add_pd(ta, _mm256_mul_pd(span, _mm256_cvtps_pd(f))),
+                r,
+            )
+        };
+        let te_lo = te(_mm256_castps256_ps128(frac), r_lo);
+        let te_hi = te(_mm256_extractf128_ps::<1>(frac), r_hi);
+        let rr = _mm256_set1_pd(c.refr);
+        let (end_lo, end_hi) = (_mm256_add_pd(te_lo, rr), _mm256_add_pd(te_hi, rr));
+        let done = lanes
+            & (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(end_lo, tb))
+                | (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(end_hi, tb)) << 4));
+        if done == 0 {
+            return 0;
+        }
+        let (mut tev, mut endv) = ([0f64; LANES], [0f64; LANES]);
+        // SAFETY: eight f64 each.
+        unsafe {
+            _mm256_storeu_pd(tev.as_mut_ptr(), te_lo);
+            _mm256_storeu_pd(tev.as_mut_ptr().add(4), te_hi);
+            _mm256_storeu_pd(endv.as_mut_ptr(), end_lo);
+            _mm256_storeu_pd(endv.as_mut_ptr().add(4), end_hi);
+        }
+        let pol = _mm256_movemask_ps(on);
+        let mut m = done;
+        while m != 0 {
+            let l = m.trailing_zeros() as usize;
+            m &= m - 1;
+            refr[l] = endv[l];
+            out.events
+                .push(c.key_of(tev[l], xi + l as u16, yi, pol & (1 << l) != 0));
+        }
+        done
+    }
+
     /// AVX2 build of the lane loop of [`super::run_lanes`].
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
@@ -299,8 +371,9 @@ mod avx2 {
             let after_ta = mask_pd::<_CMP_GT_OQ>(rv, iv.ta) & live;
             let whole = mask_pd::<_CMP_GE_OQ>(rv, iv.tb) & after_ta;
             let part = after_ta & !whole;
-            let mut special =
-                (crosses(d) & !after_ta) | mask_pd::<_CMP_LE_OQ>(ld_pd(&noise), iv.tb);
+            let free_cross = crosses(d) & !after_ta & live;
+            let noisy = mask_pd::<_CMP_LE_OQ>(ld_pd(&noise), iv.tb);
+            let mut special = free_cross | noisy;
             let mut r_new = r1;
             if whole != 0 {
                 r_new = _mm256_blendv_ps(r_new, y1, lanes_of(whole));
@@ -321,6 +394,33 @@ mod avx2 {
                 st(&mut y, y1);
                 st(&mut yr, r_new);
                 continue;
+            }
+            // The common crossing in AVX2 too: a pixel free at `ta`, no noise candidate, whose
+            // first crossing's reset outlasts the interval (one event; the reference then follows
+            // the output), with the f32 / f64 steps of `Pixel::step`.
+            let simple = free_cross & !noisy;
+            if simple != 0 {
+                let done = one_crossing(
+                    (y0, y1, r1, d),
+                    (vcon, vcoff),
+                    iv,
+                    c,
+                    simple,
+                    &mut refr,
+                    out,
+                    xi,
+                    yi,
+                );
+                if done != 0 {
+                    r_new = _mm256_blendv_ps(r_new, y1, lanes_of(done));
+                    special &= !done;
+                    if special == 0 {
+                        st(&mut x, x1);
+                        st(&mut y, y1);
+                        st(&mut yr, r_new);
+                        continue;
+                    }
+                }
             }
             let (mut ox, mut oy, mut or) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
             st(&mut ox, x0);
