@@ -348,8 +348,14 @@ mod avx2 {
         let (vcon, vcoff) = (ld(&con), ld(&coff));
         let leak_con = _mm256_mul_ps(_mm256_set1_ps(c.leak), vcon);
         let sign = _mm256_set1_ps(-0.0);
+        // The input, output and reference stay in registers from interval to interval (the
+        // arrays are written only around one-pixel steps); the earliest noise candidate of the
+        // lanes skips the noise comparison of intervals that end before it.
+        let (mut vx, mut vy, mut vyr) = (ld(&x), ld(&y), ld(&yr));
+        let lanes_min = |v: &[f64; LANES]| v[..nl].iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let mut noise_min = lanes_min(&noise);
         for (iv, inp) in ivs.iter().zip(input) {
-            let (x0, y0, r0) = (ld(&x), ld(&y), ld(&yr));
+            let (x0, y0, r0) = (vx, vy, vyr);
             let x1 = ld(&inp.x);
             // y1 = x1 + (y0 - x0) E - (x1 - x0) G, and the leak, as in `Pixel::step`.
             let y1 = _mm256_sub_ps(
@@ -372,7 +378,11 @@ mod avx2 {
             let whole = mask_pd::<_CMP_GE_OQ>(rv, iv.tb) & after_ta;
             let part = after_ta & !whole;
             let free_cross = crosses(d) & !after_ta & live;
-            let noisy = mask_pd::<_CMP_LE_OQ>(ld_pd(&noise), iv.tb);
+            let noisy = if noise_min <= iv.tb {
+                mask_pd::<_CMP_LE_OQ>(ld_pd(&noise), iv.tb)
+            } else {
+                0
+            };
             let mut special = free_cross | noisy;
             let mut r_new = r1;
             if whole != 0 {
@@ -390,9 +400,7 @@ mod avx2 {
             }
             special &= live;
             if special == 0 {
-                st(&mut x, x1);
-                st(&mut y, y1);
-                st(&mut yr, r_new);
+                (vx, vy, vyr) = (x1, y1, r_new);
                 continue;
             }
             // The common crossing in AVX2 too: a pixel free at `ta`, no noise candidate, whose
@@ -415,9 +423,7 @@ mod avx2 {
                     r_new = _mm256_blendv_ps(r_new, y1, lanes_of(done));
                     special &= !done;
                     if special == 0 {
-                        st(&mut x, x1);
-                        st(&mut y, y1);
-                        st(&mut yr, r_new);
+                        (vx, vy, vyr) = (x1, y1, r_new);
                         continue;
                     }
                 }
@@ -447,7 +453,12 @@ mod avx2 {
                 (x[l], y[l], yr[l]) = (p.x, p.y, p.y_ref);
                 (refr[l], noise[l]) = (p.refractory_until, p.next_noise);
             }
+            (vx, vy, vyr) = (ld(&x), ld(&y), ld(&yr));
+            noise_min = lanes_min(&noise);
         }
+        st(&mut x, vx);
+        st(&mut y, vy);
+        st(&mut yr, vyr);
         for (l, p) in px.iter_mut().enumerate() {
             (p.x, p.y, p.y_ref) = (x[l], y[l], yr[l]);
             (p.refractory_until, p.next_noise) = (refr[l], noise[l]);
