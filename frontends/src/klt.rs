@@ -637,6 +637,29 @@ fn template_warped(
     let g = warp_grid(img, u, a_inv, win)?;
     let simd = simd && has_avx2() && g.simd_ok;
     #[cfg(target_arch = "x86_64")]
+    if simd && p >= 8 && g.row_step == [0, 1 << POS_BITS] && g.col_step == [1 << POS_BITS, 0] {
+        // The identity (a seed without rotation): one set of weights for the whole patch.
+        let (x, y) = (g.origin[0], g.origin[1]);
+        let sh = POS_BITS - FRAC_BITS;
+        let mask = (1 << FRAC_BITS) - 1;
+        let (a, b) = (((x >> sh) & mask) as i32, ((y >> sh) & mask) as i32);
+        let (ia, ib) = ((1 << FRAC_BITS) - a, (1 << FRAC_BITS) - b);
+        let first = (y >> POS_BITS) as usize * img.stride + (x >> POS_BITS) as usize;
+        // SAFETY: AVX2 is present; `warp_grid` checked that the patch and one more row and
+        // column lie inside the padded image.
+        unsafe {
+            avx2::patch_identity(
+                &img.data,
+                img.stride,
+                first,
+                (ia * ib, a * ib, ia * b, a * b),
+                p,
+                &mut s.patch,
+            )
+        };
+        return Some(template_from_patch(win, s, simd));
+    }
+    #[cfg(target_arch = "x86_64")]
     if simd && p >= 8 {
         let n32 = |v: [i64; 2]| [v[0] as i32, v[1] as i32];
         // SAFETY: AVX2 is present; `warp_grid` checked every read of the grid against the
@@ -917,8 +940,10 @@ pub struct Seed {
 
 /// Gyro-aided pyramidal tracking (see the module docs): per level, the template is the previous
 /// image warped by the predicted affine map, then the OpenCV iterations solve for the
-/// translation. With `A = I` and the same window on every level it reduces to [`track`] with an
-/// initial flow, up to the float (instead of fixed-point) sampling of the template.
+/// translation. With `A = I`, the same window on every level and a `prev` pyramid with
+/// derivatives it is [`track`] with an initial flow (OpenCV's fixed-point template). The
+/// warped template does not read derivatives, so `prev` may be built without them (then the
+/// warped patch also serves seeds with `A = I`).
 pub fn track_warped(
     prev: &KltPyramid,
     next: &KltPyramid,
@@ -990,8 +1015,9 @@ fn track_warped_impl(
                 [res.pos[0] * 2.0, res.pos[1] * 2.0]
             };
             let (pl, nl) = (&prev.levels[level], &next.levels[level]);
-            let g = if identity {
-                // OpenCV's exact fixed-point template.
+            let g = if identity && pl.deriv.is_some() {
+                // OpenCV's exact fixed-point template (it reads the previous image's
+                // derivatives; without them the warped patch serves for A = I too).
                 let half = (win as f32 - 1.0) * 0.5;
                 let (px, py) = (u[0] - half, u[1] - half);
                 let (ipx, ipy) = (ifloor(px), ifloor(py));
@@ -1007,6 +1033,9 @@ fn track_warped_impl(
                         simd,
                     )
                 })
+            } else if identity {
+                // Exactly the identity: the patch's fast path for one set of weights.
+                template(pl, u, [[1.0, 0.0], [0.0, 1.0]], win, &mut s, simd)
             } else {
                 template(pl, u, a_inv, win, &mut s, simd)
             };
@@ -1156,10 +1185,15 @@ mod tests {
             let (mut a, mut b) = (Scratch::new(win), Scratch::new(win));
             for level in 0..2 {
                 let pl = &p0.levels[level];
-                for _ in 0..200 {
+                for k in 0..200 {
                     let ang = rng.uniform_range(-1.0, 1.0) as f32;
                     let (c, s) = (ang.cos(), ang.sin());
-                    let a_inv = [[c, s + 0.1], [-s, c * 1.1]];
+                    // Every fourth the identity (the patch's one-weight path).
+                    let a_inv = if k % 4 == 0 {
+                        [[1.0, 0.0], [0.0, 1.0]]
+                    } else {
+                        [[c, s + 0.1], [-s, c * 1.1]]
+                    };
                     let u = [
                         rng.uniform_range(-30.0, 230.0) as f32,
                         rng.uniform_range(-30.0, 190.0) as f32,
@@ -1306,7 +1340,11 @@ mod tests {
     fn avx2_tracking_equals_scalar_tracking() {
         let i0 = texture(200, 160, (0.0, 0.0), 0.0);
         let i1 = texture(200, 160, (1.5, -0.7), 0.3);
-        let p0 = KltPyramid::new(&i0, 1, 24, true);
+        // Without derivatives, the identity seeds take the warped patch's identity path.
+        let p0s = [
+            KltPyramid::new(&i0, 1, 24, true),
+            KltPyramid::new(&i0, 1, 24, false),
+        ];
         let p1 = KltPyramid::new(&i1, 1, 24, true);
         let seeds = random_seeds(300, 200.0, 160.0, 11);
         for params in [
@@ -1316,11 +1354,17 @@ mod tests {
                 max_iters: 8,
                 ..WarpedParams::default()
             },
+            WarpedParams {
+                windows: vec![13, 9],
+                ..WarpedParams::default()
+            },
         ] {
-            let a = track_warped_with(&p0, &p1, &seeds, &params, true);
-            let b = track_warped_with(&p0, &p1, &seeds, &params, false);
-            assert!(a.iter().filter(|r| r.ok).count() > 100);
-            assert_eq!(a, b);
+            for p0 in &p0s {
+                let a = track_warped_with(p0, &p1, &seeds, &params, true);
+                let b = track_warped_with(p0, &p1, &seeds, &params, false);
+                assert!(a.iter().filter(|r| r.ok).count() > 100);
+                assert_eq!(a, b);
+            }
         }
     }
 

@@ -2,7 +2,8 @@
 //! KLT, forward-backward check, 2-point RANSAC and track bookkeeping.
 //!
 //! Per image (a camera frame or an event frame):
-//! 1. build the padded pyramid with derivatives ([`KltPyramid`], levels `0..=max_level`);
+//! 1. build the padded pyramid ([`KltPyramid`], levels `0..=max_level`; no derivatives, the
+//!    warped-patch template of [`track_warped`] takes its own);
 //! 2. for every live track, predict its position and local affine map from the gyro rotation
 //!    ([`predict_pixel`]) and track it with [`track_warped`];
 //! 3. track the result back into the previous image (template warped by the inverse rotation;
@@ -226,14 +227,16 @@ impl FeatureTracker {
                 want_h: ch,
             });
         }
-        // Built once per image; it is the template pyramid of the next step.
+        // Built once per image; it is the template pyramid of the next step. No derivatives:
+        // the warped-patch template of `track_warped` takes its own (also for seeds with
+        // A = I, i.e. without a gyro rotation).
         let (ml, win) = (self.params.klt.max_level, self.params.klt.max_window());
         let pyr = match self.spare.take() {
             Some(mut p) => {
-                p.rebuild(img, ml, win, true);
+                p.rebuild(img, ml, win, false);
                 p
             }
-            None => KltPyramid::new(img, ml, win, true),
+            None => KltPyramid::new(img, ml, win, false),
         };
         let mut stats = TrackStats::default();
         if let Some(prev) = self.prev.take() {

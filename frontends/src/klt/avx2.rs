@@ -137,6 +137,57 @@ pub(super) unsafe fn patch(
     }
 }
 
+/// The warped patch when the grid is the identity (`row_step = (0, 2^16)`,
+/// `col_step = (2^16, 0)`): every sample has the same fractions, so each patch row is the
+/// 16- and 8-column fixed-point interpolation of two contiguous image rows with the weights
+/// `w` of `super::patch_sample` (the same values); rows that are not a multiple of 8 end with
+/// a group overlapping the one before. Row `r` starts at byte `first + r stride`.
+///
+/// # Safety
+/// `first + (p - 1 + 1) stride + p < img.len()` (the patch and one more row and column).
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn patch_identity(
+    img: &[u8],
+    stride: usize,
+    first: usize,
+    w: (i32, i32, i32, i32),
+    p: usize,
+    out: &mut [i16],
+) {
+    assert!(p >= 8 && out.len() >= p * p);
+    debug_assert!(first + p * stride + p < img.len());
+    let (w01, w23) = (pair(w.0, w.1), pair(w.2, w.3));
+    let base = img.as_ptr();
+    for r in 0..p {
+        // SAFETY: rows r and r + 1 of the patch, columns 0..=p, are inside img (caller).
+        let (r0, r1) = unsafe {
+            (
+                base.add(first + r * stride),
+                base.add(first + (r + 1) * stride),
+            )
+        };
+        let o = out[r * p..(r + 1) * p].as_mut_ptr();
+        let mut c = 0;
+        // SAFETY (both loops): c + 16 <= p (or c + 8 <= p) columns plus one are readable,
+        // and as many outputs fit the row.
+        while c + 16 <= p {
+            unsafe {
+                let v = interp16(r0.add(c), r1.add(c), w01, w23);
+                _mm256_storeu_si256(o.add(c) as *mut __m256i, v);
+            }
+            c += 16;
+        }
+        while c < p {
+            let c0 = c.min(p - 8);
+            unsafe {
+                let v = interp8(r0.add(c0), r1.add(c0), w01, w23);
+                _mm_storeu_si128(o.add(c0) as *mut __m128i, v);
+            }
+            c = c0 + 8;
+        }
+    }
+}
+
 /// `3 s + 10 m` of 16 `i16` lanes (`s, m` in column order), `+ 16 >> 5`, as 16 `i16` in column
 /// order (exact in `i32`; `|3 s + 10 m| <= 16 x 8160`).
 #[inline]
