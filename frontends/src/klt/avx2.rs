@@ -57,11 +57,15 @@ pub(super) unsafe fn patch(
     // Positions and columns of the 8 samples from flat index k0.
     let lanes_at = |k0: usize| {
         let (mut x, mut y, mut c) = ([0i32; 8], [0i32; 8], [0i32; 8]);
+        let (mut r, mut cl) = ((k0 / p) as i32, (k0 % p) as i32);
         for l in 0..8 {
-            let (r, cl) = (((k0 + l) / p) as i32, ((k0 + l) % p) as i32);
             x[l] = origin[0] + r * row_step[0] + cl * col_step[0];
             y[l] = origin[1] + r * row_step[1] + cl * col_step[1];
             c[l] = cl;
+            cl += 1;
+            if cl == p as i32 {
+                (r, cl) = (r + 1, 0);
+            }
         }
         // SAFETY: 8 i32 from each 8-element array.
         unsafe {
