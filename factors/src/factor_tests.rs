@@ -230,6 +230,10 @@ fn prior_factor_jacobians() {
         check_factor_jacobians(&f, &values, 1e-6, 1e-6).unwrap();
         let f0 = PositionYawFactor::at(x, &pose);
         assert!(f0.residual(&values).norm() < 1e-12);
+        let w = PositionWorldYawFactor::new(x, rng.normal3(1.0), random_pose(&mut rng).r);
+        check_factor_jacobians(&w, &values, 1e-6, 1e-6).unwrap();
+        let w0 = PositionWorldYawFactor::at(x, &pose);
+        assert!(w0.residual(&values).norm() < 1e-12);
         let g = GravityDirectionFactor::new(x, rng.gauss(0.0, 0.3), rng.gauss(0.0, 0.3));
         check_factor_jacobians(&g, &values, 1e-6, 1e-6).unwrap();
         let (roll, pitch) = roll_pitch_of(&pose.r);

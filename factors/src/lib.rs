@@ -28,7 +28,7 @@ pub mod range_height;
 pub mod reprojection;
 
 pub use imu::factor::{ImuFactor, ImuInterval, ImuSegment, ReintegrationThresholds};
-pub use priors::{GravityDirectionFactor, PositionYawFactor};
+pub use priors::{GravityDirectionFactor, PositionWorldYawFactor, PositionYawFactor};
 pub use range_height::{RangeHeightFactor, height_from_range};
 pub use reprojection::ReprojectionFactor;
 pub mod smoother;

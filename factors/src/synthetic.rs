@@ -7,7 +7,7 @@
 //! Truth (ZYX attitude `R = Rz(psi) Ry(theta) Rx(phi)`):
 //! ```text
 //! p(t)     = (A sin(0.4 t), A (cos(0.3 t) - 1), h0 + B sin(0.5 t))
-//! psi      = yaw_rate t,   theta = T cos(0.9 t),   phi = T sin(1.1 t)
+//! psi      = yaw_rate t,   theta = T0 + T cos(0.9 t),   phi = T sin(1.1 t)
 //! omega_B  = (phi' - psi' sin theta, theta' cos phi + psi' sin phi cos theta,
 //!             -theta' sin phi + psi' cos phi cos theta)
 //! f_B      = R^T (p'' - g)
@@ -39,6 +39,8 @@ pub struct SpinScenario {
     pub bob_m: f64,
     /// Roll / pitch wobble amplitude T (rad).
     pub tilt_rad: f64,
+    /// Constant pitch T0 (rad) under the spin (a tilted spinning vehicle). Default 0.
+    pub pitch_offset_rad: f64,
     pub n_landmarks: usize,
     /// Landmarks are uniform in [-half, half]^2 on z = 0.
     pub area_half_m: f64,
@@ -62,6 +64,7 @@ impl Default for SpinScenario {
             drift_m: 0.5,
             bob_m: 0.2,
             tilt_rad: 0.05,
+            pitch_offset_rad: 0.0,
             n_landmarks: 1500,
             area_half_m: 3.0,
             max_features: 100,
@@ -139,7 +142,7 @@ fn truth(s: &SpinScenario, t: f64) -> Truth {
         -0.25 * b * (0.5 * t).sin(),
     );
     let psi = s.yaw_rate * t;
-    let th = s.tilt_rad * (0.9 * t).cos();
+    let th = s.pitch_offset_rad + s.tilt_rad * (0.9 * t).cos();
     let ph = s.tilt_rad * (1.1 * t).sin();
     let dpsi = s.yaw_rate;
     let dth = -0.9 * s.tilt_rad * (0.9 * t).sin();

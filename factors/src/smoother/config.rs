@@ -218,8 +218,15 @@ impl Default for RangeFactorConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum FixationMode {
-    /// Soft position + yaw factor at the oldest frame's estimate (paper).
+    /// Soft position + rotation-about-world-z factor at the oldest frame's estimate
+    /// ([`crate::PositionWorldYawFactor`]: the paper's position + yaw gauge, with the tilt left
+    /// free in the world frame, so that tilt corrections of the oldest frame do not rotate the
+    /// window in yaw; see [`crate::priors`]).
     #[default]
+    PositionWorldYaw,
+    /// Soft position + ZYX-yaw factor at the oldest frame's estimate
+    /// ([`crate::PositionYawFactor`]; the default before: on a tilted spinning vehicle every
+    /// tilt correction of the oldest frame becomes a yaw step of the window).
     PositionYaw,
     /// Hold the oldest pose constant (position, yaw, roll and pitch).
     HoldPose,
@@ -231,7 +238,7 @@ pub enum FixationMode {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FixationConfig {
-    /// Default position_yaw.
+    /// Default position_world_yaw.
     pub mode: FixationMode,
     /// Sigma of the position fixation (m). Default 1e-3.
     pub sigma_position_m: f64,
@@ -246,7 +253,7 @@ pub struct FixationConfig {
 impl Default for FixationConfig {
     fn default() -> Self {
         FixationConfig {
-            mode: FixationMode::PositionYaw,
+            mode: FixationMode::PositionWorldYaw,
             sigma_position_m: 1e-3,
             sigma_yaw_rad: 1e-3,
             bias_sigma_acc: 0.1,

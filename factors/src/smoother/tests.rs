@@ -21,6 +21,8 @@ struct RunStats {
     scale: f64,
     keyframes: usize,
     mean_iterations: f64,
+    /// Largest |ZYX yaw error| of the newest frame (rad).
+    yaw_max: f64,
 }
 
 fn run(run: &SyntheticRun, config: SmootherConfig) -> RunStats {
@@ -31,6 +33,7 @@ fn run(run: &SyntheticRun, config: SmootherConfig) -> RunStats {
     let mut init = ground_plane_initializer(camera, ext);
     let (mut se, mut max, mut num, mut den) = (0.0, 0.0f64, 0.0, 0.0);
     let (mut kfs, mut iters) = (0, 0usize);
+    let mut yaw_max = 0.0f64;
     let p0 = first.truth.p_BinW;
     for f in &run.frames {
         let est = sm.add_frame(&f.input(), &mut init).unwrap();
@@ -41,6 +44,10 @@ fn run(run: &SyntheticRun, config: SmootherConfig) -> RunStats {
         num += de.dot(&dt);
         den += de.dot(&de);
         kfs += est.keyframe as usize;
+        let yaw_err = crate::priors::wrap_pi(
+            crate::priors::yaw_of(&est.state.R_WB) - crate::priors::yaw_of(&f.truth.R_WB),
+        );
+        yaw_max = yaw_max.max(yaw_err.abs());
         iters += est.summary.map_or(0, |s| s.iterations);
     }
     let n = run.frames.len() as f64;
@@ -50,6 +57,7 @@ fn run(run: &SyntheticRun, config: SmootherConfig) -> RunStats {
         scale: if den > 0.0 { den / num } else { 1.0 },
         keyframes: kfs,
         mean_iterations: iters as f64 / n,
+        yaw_max,
     }
 }
 
@@ -75,6 +83,49 @@ fn spinning_hover_with_range_factor_stays_within_5cm_over_30s() {
     );
     assert!(s.rmse < 0.05, "RMSE {}", s.rmse);
     assert!(s.max < 0.05, "max {}", s.max);
+}
+
+/// The oldest frame's gauge on a tilted spinning body (issue 6): fixing its ZYX yaw turns every
+/// tilt correction of the oldest frame into a yaw rotation of the window, which the next oldest
+/// frame keeps, so the yaw ratchets away; fixing its rotation about world z leaves tilt
+/// corrections yaw-free. 17 deg of pitch under a 20 rad/s spin, 1 px noise, 10 s: yaw error max
+/// 0.29 deg with the world-z fixation, 1.13 deg with the ZYX one.
+#[test]
+fn tilted_spin_yaw_stays_with_the_world_z_fixation() {
+    let (camera, ext) = reference_camera();
+    let data = generate(
+        &SpinScenario {
+            duration_s: 10.0,
+            pitch_offset_rad: 0.3,
+            pixel_sigma: 1.0,
+            ..Default::default()
+        },
+        camera.as_ref(),
+        &ext,
+    );
+    let world = run(&data, SmootherConfig::default());
+    let mut cfg = SmootherConfig::default();
+    cfg.fixation.mode = FixationMode::PositionYaw;
+    let zyx = run(&data, cfg);
+    eprintln!(
+        "tilted spin, 10 s: yaw error max {:.3} deg (world-z fixation), {:.3} deg (ZYX yaw \
+         fixation); position RMSE {:.4} / {:.4} m",
+        world.yaw_max.to_degrees(),
+        zyx.yaw_max.to_degrees(),
+        world.rmse,
+        zyx.rmse
+    );
+    assert!(
+        world.yaw_max.to_degrees() < 0.6,
+        "yaw max {}",
+        world.yaw_max.to_degrees()
+    );
+    assert!(
+        zyx.yaw_max > 2.0 * world.yaw_max,
+        "ZYX fixation {}",
+        zyx.yaw_max.to_degrees()
+    );
+    assert!(world.rmse < 0.05, "RMSE {}", world.rmse);
 }
 
 #[test]

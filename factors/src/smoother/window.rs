@@ -18,7 +18,9 @@ use super::fast::{FastProblem, FastSummary, FastWorkspace, ImuTerm};
 use super::marginal::{LinearPrior, MarginalizationError, marginalize};
 use crate::imu::factor::{ImuFactor, ImuInterval, ImuSegment, needs_reintegration};
 use crate::imu::{ImuBias, NavState, PreintError};
-use crate::priors::{GravityDirectionFactor, PositionYawFactor, roll_pitch_of, yaw_of};
+use crate::priors::{
+    GravityDirectionFactor, PositionWorldYawFactor, PositionYawFactor, roll_pitch_of,
+};
 use crate::range_height::{RangeHeightFactor, height_from_range};
 use crate::reprojection::ReprojectionFactor;
 
@@ -218,8 +220,9 @@ pub struct Smoother<C: Camera + 'static> {
     first_id: u64,
     init_state: NavState,
     init_bias: ImuBias,
-    /// Position and yaw the oldest frame is fixed at (drop mode).
-    anchor: Option<(u64, Vector3<f64>, f64)>,
+    /// Frame id, position and rotation the oldest frame is fixed at (drop mode; the fixation
+    /// uses the rotation's ZYX yaw or its rotation about world z, see [`FixationMode`]).
+    anchor: Option<(u64, Vector3<f64>, nalgebra::Matrix3<f64>)>,
     prior: Option<LinearPrior>,
     last_imu: Option<ImuSample>,
     /// Buffers of the fast backend, kept across updates.
@@ -596,7 +599,7 @@ impl<C: Camera + 'static> Smoother<C> {
         }
         self.frames.pop_front();
         if let Some(f) = self.frames.front() {
-            self.anchor = Some((f.id, f.state.p_BinW, yaw_of(&f.state.R_WB)));
+            self.anchor = Some((f.id, f.state.p_BinW, f.state.R_WB));
         }
         Ok(())
     }
@@ -658,14 +661,26 @@ impl<C: Camera + 'static> Smoother<C> {
             out.push((Box::new(p.clone()), NoiseModel::unit(rank)));
         } else if self.config.marginalization == Marginalization::Drop {
             let fx = &self.config.fixation;
-            if let (FixationMode::PositionYaw, Some((aid, p0, yaw0))) = (fx.mode, self.anchor)
+            if let Some((aid, p0, r0)) = self.anchor
                 && aid == f.id
             {
                 let sp = fx.sigma_position_m;
-                out.push((
-                    Box::new(PositionYawFactor::new(kx(f.id), p0, yaw0)),
-                    NoiseModel::diagonal(&[sp, sp, sp, fx.sigma_yaw_rad]),
-                ));
+                let noise = NoiseModel::diagonal(&[sp, sp, sp, fx.sigma_yaw_rad]);
+                match fx.mode {
+                    FixationMode::PositionWorldYaw => out.push((
+                        Box::new(PositionWorldYawFactor::new(kx(f.id), p0, r0)),
+                        noise,
+                    )),
+                    FixationMode::PositionYaw => out.push((
+                        Box::new(PositionYawFactor::new(
+                            kx(f.id),
+                            p0,
+                            crate::priors::yaw_of(&r0),
+                        )),
+                        noise,
+                    )),
+                    FixationMode::HoldPose | FixationMode::None => {}
+                }
             }
             if fx.bias_sigma_acc > 0.0 && fx.bias_sigma_gyro > 0.0 {
                 let (a, g) = (fx.bias_sigma_acc, fx.bias_sigma_gyro);
