@@ -285,6 +285,8 @@ struct Tile {
     bearings: Vec<[f32; 3]>,
     angles: Vec<f32>,
     rng: Rng,
+    /// The packet's events (a buffer kept from packet to packet).
+    out: TileOut,
     /// Stride on the packet's global sample grid and largest corner motion (px), per packet.
     stride: usize,
     motion: f64,
@@ -303,6 +305,8 @@ pub struct EventCamera {
     key: crate::radix::EventKey,
     /// The log-domain texture (`log_texture`), with the texture and illuminance it is of.
     log_tex: Option<LogTexture>,
+    /// Buffers of the packet sort.
+    sort: crate::radix::SortScratch,
     /// Origin of the internal clock (ns) and the time of the last sample.
     origin_ns: Option<Nanos>,
     last_ns: Nanos,
@@ -353,6 +357,7 @@ impl EventCamera {
                     bearings: Vec::with_capacity(tw * th),
                     angles: Vec::with_capacity(tw * th),
                     rng: rng.fork(1000 + tiles.len() as u64),
+                    out: TileOut::default(),
                     stride: 1,
                     motion: 0.0,
                 };
@@ -371,6 +376,7 @@ impl EventCamera {
             drop_rng: rng.fork(1),
             key: crate::radix::EventKey::for_size(w, h),
             log_tex: None,
+            sort: Default::default(),
             params,
             geom,
             tiles,
@@ -611,87 +617,85 @@ impl EventCamera {
             log_texels: params.log_texture,
         };
 
-        let outs: Vec<TileOut> = self
-            .tiles
-            .par_iter_mut()
-            .map(|tile| {
-                let mut out = TileOut::default();
-                // The tile's sample schedule.
-                let mut ivs = Vec::with_capacity(n.div_ceil(tile.stride));
-                let mut ka = 0;
-                while ka < n {
-                    let kb = (ka + tile.stride).min(n);
-                    let dt = (ts[kb] - ts[ka]) as f32;
-                    let (e_max, g_max) = lowpass_factors(two_pi * f_max * dt);
-                    ivs.push(Interval {
-                        pose: kb - 1,
-                        ta: ts[ka],
-                        tb: ts[kb],
-                        dt,
-                        e_max,
-                        g_max,
-                    });
-                    ka = kb;
-                }
-                let steps: Vec<LogStep> = ivs
-                    .iter()
-                    .map(|iv| LogStep {
-                        pose: &poses[iv.pose],
-                        dt: iv.dt,
-                        e_max: iv.e_max,
-                        g_max: iv.g_max,
-                    })
-                    .collect();
-                let mut input = vec![LogSample::default(); steps.len()];
-                let tw = tile.w;
-                let rows = tile.pixels.len() / tw;
-                // Runs of up to eight pixels of a tile row: their inputs over the packet in one
-                // batch, then their crossings (pixel `k` of the tile draws its noise from
-                // stream `k` of the tile's random state at the packet start).
-                for (r, x0) in (0..rows).flat_map(|r| (0..tw).step_by(LANES).map(move |x| (r, x))) {
-                    let nl = (tw - x0).min(LANES);
-                    let k0 = r * tw + x0;
-                    let (bs, als) = (&tile.bearings[k0..k0 + nl], &tile.angles[k0..k0 + nl]);
-                    let lod = lods(&view, bs, als, &pose_lod);
-                    if let Ok(b8) = <&[[f32; 3]; LANES]>::try_from(bs) {
-                        // A full run: the batch is set up in registers.
-                        log_samples_lods(&view, b8, &lod, !trilinear, &photo, &steps, &mut input);
-                    } else {
-                        let mut bt = Batch::default();
-                        for l in 0..nl {
-                            if trilinear {
-                                bt.set(&view, l, &bs[l], lod[l]);
-                            } else {
-                                bt.set_nearest(&view, l, &bs[l], lod[l]);
-                            }
+        self.tiles.par_iter_mut().for_each(|tile| {
+            let out = &mut tile.out;
+            out.events.clear();
+            out.noise = 0;
+            // The tile's sample schedule.
+            let mut ivs = Vec::with_capacity(n.div_ceil(tile.stride));
+            let mut ka = 0;
+            while ka < n {
+                let kb = (ka + tile.stride).min(n);
+                let dt = (ts[kb] - ts[ka]) as f32;
+                let (e_max, g_max) = lowpass_factors(two_pi * f_max * dt);
+                ivs.push(Interval {
+                    pose: kb - 1,
+                    ta: ts[ka],
+                    tb: ts[kb],
+                    dt,
+                    e_max,
+                    g_max,
+                });
+                ka = kb;
+            }
+            let steps: Vec<LogStep> = ivs
+                .iter()
+                .map(|iv| LogStep {
+                    pose: &poses[iv.pose],
+                    dt: iv.dt,
+                    e_max: iv.e_max,
+                    g_max: iv.g_max,
+                })
+                .collect();
+            let mut input = vec![LogSample::default(); steps.len()];
+            let tw = tile.w;
+            let rows = tile.pixels.len() / tw;
+            // Runs of up to eight pixels of a tile row: their inputs over the packet in one
+            // batch, then their crossings (pixel `k` of the tile draws its noise from
+            // stream `k` of the tile's random state at the packet start).
+            for (r, x0) in (0..rows).flat_map(|r| (0..tw).step_by(LANES).map(move |x| (r, x))) {
+                let nl = (tw - x0).min(LANES);
+                let k0 = r * tw + x0;
+                let (bs, als) = (&tile.bearings[k0..k0 + nl], &tile.angles[k0..k0 + nl]);
+                let lod = lods(&view, bs, als, &pose_lod);
+                if let Ok(b8) = <&[[f32; 3]; LANES]>::try_from(bs) {
+                    // A full run: the batch is set up in registers.
+                    log_samples_lods(&view, b8, &lod, !trilinear, &photo, &steps, &mut input);
+                } else {
+                    let mut bt = Batch::default();
+                    for l in 0..nl {
+                        if trilinear {
+                            bt.set(&view, l, &bs[l], lod[l]);
+                        } else {
+                            bt.set_nearest(&view, l, &bs[l], lod[l]);
                         }
-                        log_samples(&view, &bt, &photo, &steps, &mut input);
                     }
-                    run_lanes(
-                        &mut tile.pixels[k0..k0 + nl],
-                        &ivs,
-                        &input,
-                        &consts,
-                        &tile.rng,
-                        k0 as u64,
-                        &mut out,
-                        (tile.x0 + x0) as u16,
-                        (tile.y0 + r) as u16,
-                    );
+                    log_samples(&view, &bt, &photo, &steps, &mut input);
                 }
-                tile.rng.next_u64();
-                out
-            })
-            .collect();
+                run_lanes(
+                    &mut tile.pixels[k0..k0 + nl],
+                    &ivs,
+                    &input,
+                    &consts,
+                    &tile.rng,
+                    k0 as u64,
+                    out,
+                    (tile.x0 + x0) as u16,
+                    (tile.y0 + r) as u16,
+                );
+            }
+            tile.rng.next_u64();
+        });
 
-        let total: usize = outs.iter().map(|r| r.events.len()).sum();
-        let noise: usize = outs.iter().map(|r| r.noise).sum();
+        let total: usize = self.tiles.iter().map(|t| t.out.events.len()).sum();
+        let noise: usize = self.tiles.iter().map(|t| t.out.noise).sum();
         // Time order; ties by pixel and polarity, so the order is a function of the events
-        // alone (not of the tiling or the thread count): a parallel bucket sort of the keys.
-        let parts: Vec<&[u64]> = outs.iter().map(|o| o.events.as_slice()).collect();
-        let (keys, start) = crate::radix::sort_parts(&parts, self.key.bits(t_key_max));
+        // alone (not of the tiling or the thread count): a parallel bucket sort of the keys
+        // (its buffers and the tiles' kept from packet to packet).
+        let parts: Vec<&[u64]> = self.tiles.iter().map(|t| t.out.events.as_slice()).collect();
+        crate::radix::sort_parts(&parts, self.key.bits(t_key_max), &mut self.sort);
         drop(parts);
-        drop(outs);
+        let (keys, start) = (&mut self.sort.keys, &self.sort.start);
         // Readout limit: each event is kept with probability `cap / total`, drawn per run of
         // buckets from a stream forked from the camera's drop stream (so the draws do not depend
         // on the thread count), decoded in parallel.
@@ -706,41 +710,56 @@ impl EventCamera {
             self.drop_rng.next_u64();
         }
         let (key, base) = (self.key, origin + key_base);
-        let runs = start.len().div_ceil(DECODE_RUN);
-        let decoded: Vec<Vec<Event>> = (0..runs)
-            .into_par_iter()
-            .map(|r| {
-                let (a, b) = (
-                    start[r * DECODE_RUN],
-                    start[((r + 1) * DECODE_RUN).min(start.len() - 1)],
-                );
-                let ks = &keys[a..b];
-                match keep {
-                    None => ks.iter().map(|&k| key.unpack(k, base)).collect(),
-                    Some(keep) => {
-                        // `uniform() < keep` without a branch per event: `uniform()` is
-                        // `(u >> 11) 2^-53`, so it is below `keep` exactly when `u >> 11` is
-                        // below `ceil(keep 2^53)`; every event is written and the count
-                        // advances only for the kept ones.
-                        let mut rng = drop_base.fork(r as u64);
-                        let limit = (keep * (1u64 << 53) as f64).ceil() as u64;
-                        let mut kept = vec![key.unpack(0, base); ks.len()];
-                        let mut j = 0;
-                        for &k in ks {
-                            kept[j] = key.unpack(k, base);
-                            j += ((rng.next_u64() >> 11) < limit) as usize;
-                        }
-                        kept.truncate(j);
-                        kept
+        // Runs of DECODE_RUN buckets: each keeps its events in place (the kept keys to the front
+        // of its range), then decodes them into its part of the output.
+        let mut runs: Vec<&mut [u64]> = Vec::with_capacity(start.len().div_ceil(DECODE_RUN));
+        let mut rest: &mut [u64] = keys;
+        for r in (0..start.len() - 1).step_by(DECODE_RUN) {
+            let len = start[(r + DECODE_RUN).min(start.len() - 1)] - start[r];
+            let (head, tail) = rest.split_at_mut(len);
+            runs.push(head);
+            rest = tail;
+        }
+        let kept_runs: Vec<usize> = runs
+            .par_iter_mut()
+            .enumerate()
+            .map(|(r, ks)| match keep {
+                None => ks.len(),
+                Some(keep) => {
+                    // `uniform() < keep` without a branch per event: `uniform()` is
+                    // `(u >> 11) 2^-53`, so it is below `keep` exactly when `u >> 11` is below
+                    // `ceil(keep 2^53)`; every key is written and the count advances only for
+                    // the kept ones.
+                    let mut rng = drop_base.fork(r as u64);
+                    let limit = (keep * (1u64 << 53) as f64).ceil() as u64;
+                    let mut j = 0;
+                    for i in 0..ks.len() {
+                        ks[j] = ks[i];
+                        j += ((rng.next_u64() >> 11) < limit) as usize;
                     }
+                    j
                 }
             })
             .collect();
-        let kept: usize = decoded.iter().map(|d| d.len()).sum();
-        let mut events = Vec::with_capacity(kept);
-        for d in &decoded {
-            events.extend_from_slice(d);
+        let kept: usize = kept_runs.iter().sum();
+        let mut events: Vec<Event> = Vec::with_capacity(kept);
+        let mut slots: Vec<(&mut [std::mem::MaybeUninit<Event>], &[u64])> =
+            Vec::with_capacity(runs.len());
+        let mut free = &mut events.spare_capacity_mut()[..kept];
+        for (ks, &k) in runs.iter().zip(&kept_runs) {
+            let (head, tail) = free.split_at_mut(k);
+            slots.push((head, &ks[..k]));
+            free = tail;
         }
+        slots.par_iter_mut().for_each(|(dst, ks)| {
+            for (d, &k) in dst.iter_mut().zip(ks.iter()) {
+                d.write(key.unpack(k, base));
+            }
+        });
+        drop(slots);
+        // SAFETY: the runs' slots tile the first `kept` elements, and each slot was written in
+        // full (one event per kept key, `kept_runs[r]` of them).
+        unsafe { events.set_len(kept) };
         let dropped = total - kept;
         let (w, h) = (self.geom.width(), self.geom.height());
         self.last_ns = t_ns;

@@ -64,7 +64,7 @@ pub(crate) struct PixelConsts {
 }
 
 /// Events of a tile's packet, as packed keys (`PixelConsts::key`).
-#[derive(Debug, Default)]
+#[derive(Debug, Clone, Default)]
 pub(crate) struct TileOut {
     pub events: Vec<u64>,
     pub noise: usize,

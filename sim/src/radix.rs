@@ -85,10 +85,21 @@ struct Dest(*mut u64);
 // SAFETY: the groups write disjoint positions (see `sort_parts`).
 unsafe impl Sync for Dest {}
 
-/// The keys of all `parts` in ascending order, and the start of every bucket of the leading
-/// `DIGIT` bits in it (`buckets + 1` entries, the last the total). Every key must be below
-/// `2^bits` (a larger key panics at its bucket index).
-pub(crate) fn sort_parts(parts: &[&[u64]], bits: u32) -> (Vec<u64>, Vec<usize>) {
+/// The buffers of [`sort_parts`], kept from call to call (no fresh pages per packet).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct SortScratch {
+    /// The sorted keys.
+    pub keys: Vec<u64>,
+    /// The start of every bucket in `keys` (`buckets + 1` entries, the last the total).
+    pub start: Vec<usize>,
+    counts: Vec<Vec<usize>>,
+    next: Vec<Vec<usize>>,
+}
+
+/// The keys of all `parts` in ascending order into `s.keys`, and the start of every bucket of
+/// the leading `DIGIT` bits in it into `s.start`. Every key must be below `2^bits` (a larger
+/// key panics at its bucket index).
+pub(crate) fn sort_parts(parts: &[&[u64]], bits: u32, s: &mut SortScratch) {
     let n: usize = parts.iter().map(|p| p.len()).sum();
     let shift = bits.saturating_sub(DIGIT);
     let buckets = 1usize << bits.min(DIGIT);
@@ -102,19 +113,27 @@ pub(crate) fn sort_parts(parts: &[&[u64]], bits: u32) -> (Vec<u64>, Vec<usize>) 
             from = i + 1;
         }
     }
-    let counts: Vec<Vec<usize>> = groups
-        .par_iter()
-        .map(|g| {
-            let mut c = vec![0usize; buckets];
+    let resize = |v: &mut Vec<Vec<usize>>| {
+        v.resize(groups.len(), Vec::new());
+        for c in v.iter_mut() {
+            c.clear();
+            c.resize(buckets, 0);
+        }
+    };
+    resize(&mut s.counts);
+    resize(&mut s.next);
+    let (counts, next, start) = (&mut s.counts, &mut s.next, &mut s.start);
+    counts
+        .par_iter_mut()
+        .zip(groups.par_iter())
+        .for_each(|(c, g)| {
             for &k in g.iter().flat_map(|p| p.iter()) {
                 c[(k >> shift) as usize] += 1;
             }
-            c
-        })
-        .collect();
+        });
     // Bucket starts, and each group's first position in each bucket.
-    let mut start = vec![0usize; buckets + 1];
-    let mut next: Vec<Vec<usize>> = vec![vec![0; buckets]; groups.len()];
+    start.clear();
+    start.resize(buckets + 1, 0);
     let mut pos = 0;
     for b in 0..buckets {
         start[b] = pos;
@@ -124,7 +143,9 @@ pub(crate) fn sort_parts(parts: &[&[u64]], bits: u32) -> (Vec<u64>, Vec<usize>) 
         }
     }
     start[buckets] = pos;
-    let mut keys: Vec<u64> = Vec::with_capacity(n);
+    let keys = &mut s.keys;
+    keys.clear();
+    keys.reserve(n);
     let dest = Dest(keys.as_mut_ptr());
     groups
         .par_iter()
@@ -143,7 +164,7 @@ pub(crate) fn sort_parts(parts: &[&[u64]], bits: u32) -> (Vec<u64>, Vec<usize>) 
     // SAFETY: the scatter wrote each of the `n` positions exactly once (the counts add up to
     // `n`), so all are initialized.
     unsafe { keys.set_len(n) };
-    let mut rest: &mut [u64] = &mut keys;
+    let mut rest: &mut [u64] = keys;
     let mut slices = Vec::with_capacity(buckets);
     for b in 0..buckets {
         let (head, tail) = rest.split_at_mut(start[b + 1] - start[b]);
@@ -156,7 +177,6 @@ pub(crate) fn sort_parts(parts: &[&[u64]], bits: u32) -> (Vec<u64>, Vec<usize>) 
         .par_iter_mut()
         .with_min_len(64)
         .for_each(|p| p.sort_unstable());
-    (keys, start)
 }
 
 #[cfg(test)]
@@ -193,10 +213,14 @@ mod tests {
             cuts.push(n);
             cuts.sort_unstable();
             let parts: Vec<&[u64]> = cuts.windows(2).map(|w| &all[w[0]..w[1]]).collect();
-            let (got, start) = sort_parts(&parts, bits);
+            let mut s = SortScratch::default();
+            // Twice into the same buffers (the second call starts from the first's state).
+            sort_parts(&parts, bits, &mut s);
+            sort_parts(&parts, bits, &mut s);
+            let (got, start) = (&s.keys, &s.start);
             let mut want = all.clone();
             want.sort_unstable();
-            assert_eq!(got, want, "n {n} bits {bits}");
+            assert_eq!(*got, want, "n {n} bits {bits}");
             let shift = bits.saturating_sub(DIGIT);
             assert_eq!(*start.last().unwrap(), n);
             for b in 0..start.len() - 1 {
