@@ -3,8 +3,9 @@
 //! Frames: two consecutive EuRoC V1_01 images reduced to 376 x 240 with `pyr_down`.
 //! - `fast_376x240`: FAST-9, threshold 18, with NMS;
 //! - `pyramid_376x240`: padded 2-level pyramid with Scharr derivatives, freshly allocated;
-//! - `pyramid_376x240_rebuild`: the same into the buffers of an older pyramid (once per frame in
-//!   the tracker);
+//! - `pyramid_376x240_rebuild`: the same into the buffers of an older pyramid;
+//! - `pyramid_376x240_rebuild_warped`: what the tracker builds once per frame: the padded
+//!   levels and their row pairs (no derivatives), in reused buffers;
 //! - `klt_100_opencv` / `klt_100_warped`: 100 features, 2 levels, one direction;
 //! - `frame_fast_klt_100`: what one frame costs: pyramid (rebuilt in reused buffers) + FAST +
 //!   100-feature KLT;
@@ -19,7 +20,8 @@
 //! - `klt_100_warped_rot25deg`: what the estimator's spinning flights cost: the second frame is
 //!   the first rotated by 25 deg about its centre (22 rad/s at 50 Hz), seeds carry that rotation
 //!   as their affine map (the warped template path, not the identity shortcut) and a
-//!   prediction 1 px off.
+//!   prediction 1 px off; the first frame's pyramid is built as the tracker builds it
+//!   (`KltPyramid::new_warped`).
 //! - `klt_100_warped_rot25deg_templates`: the same without iterations (the template build's
 //!   share), with all seeds on one feature (`same`, cache-hot) as the baseline of `spread`.
 //!
@@ -101,6 +103,17 @@ fn pyramid_376x240_rebuild(b: divan::Bencher) {
     });
 }
 
+/// The tracker's pyramid: [`KltPyramid::rebuild_warped`] (row pairs instead of derivatives).
+#[divan::bench]
+fn pyramid_376x240_rebuild_warped(b: divan::Bencher) {
+    let (img, other) = frames();
+    let mut p = KltPyramid::new_warped(&other, 1, 24);
+    b.bench_local(|| {
+        p.rebuild_warped(divan::black_box(&img), 1, 24);
+        p.levels.len()
+    });
+}
+
 #[divan::bench]
 fn klt_100_opencv(b: divan::Bencher) {
     let (i0, i1) = frames();
@@ -167,8 +180,9 @@ fn rotated_25deg(
             }
         })
         .collect();
+    // The template pyramid as the tracker builds it (row pairs, no derivatives).
     (
-        KltPyramid::new(&i0, 1, 24, true),
+        KltPyramid::new_warped(&i0, 1, 24),
         KltPyramid::new(&i1, 1, 24, true),
         seeds,
     )
@@ -185,13 +199,13 @@ fn klt_100_warped_rot25deg(b: divan::Bencher) {
 fn frame_fast_klt_100(b: divan::Bencher) {
     let (i0, i1) = frames();
     let s = seeds(&features(&i0));
-    let p0 = KltPyramid::new(&i0, 1, 24, true);
+    let p0 = KltPyramid::new_warped(&i0, 1, 24);
     let params = WarpedParams::default();
     // The pyramid of the new frame reuses the buffers of the frame before the previous one,
-    // as in `FeatureTracker::process`.
-    let mut p1 = KltPyramid::new(&i0, 1, 24, true);
+    // as in `FeatureTracker::process` (row pairs, no derivatives).
+    let mut p1 = KltPyramid::new_warped(&i0, 1, 24);
     b.bench_local(|| {
-        p1.rebuild(divan::black_box(&i1), 1, 24, true);
+        p1.rebuild_warped(divan::black_box(&i1), 1, 24);
         let c = detect(&i1, 18, true).len();
         track_warped(&p0, &p1, &s, &params).len() + c
     });

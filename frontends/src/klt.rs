@@ -667,6 +667,9 @@ fn template_warped(
         unsafe {
             avx2::patch(
                 &img.data,
+                prev.pairs
+                    .as_deref()
+                    .filter(|q| q.len() >= 2 * img.data.len()),
                 img.stride,
                 n32(g.origin),
                 n32(g.row_step),
@@ -1179,9 +1182,16 @@ mod tests {
     #[test]
     fn avx2_templates_equal_scalar_templates() {
         let i0 = texture(200, 160, (0.0, 0.0), 0.0);
-        let p0 = KltPyramid::new(&i0, 1, 24, true);
+        // With and without the row pairs (one or two gathers per 8 samples).
+        let pyramids = [
+            KltPyramid::new(&i0, 1, 24, true),
+            KltPyramid::new_warped(&i0, 1, 24),
+        ];
         let mut rng = ftq_core::rng::Rng::new(3);
-        for win in [3usize, 8, 12, 16, 17, 24] {
+        for (win, p0) in [3usize, 8, 12, 16, 17, 24]
+            .into_iter()
+            .flat_map(|w| pyramids.iter().map(move |p| (w, p)))
+        {
             let (mut a, mut b) = (Scratch::new(win), Scratch::new(win));
             for level in 0..2 {
                 let pl = &p0.levels[level];
@@ -1344,6 +1354,7 @@ mod tests {
         let p0s = [
             KltPyramid::new(&i0, 1, 24, true),
             KltPyramid::new(&i0, 1, 24, false),
+            KltPyramid::new_warped(&i0, 1, 24),
         ];
         let p1 = KltPyramid::new(&i1, 1, 24, true);
         let seeds = random_seeds(300, 200.0, 160.0, 11);

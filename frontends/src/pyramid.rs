@@ -272,6 +272,28 @@ fn scharr_impl(img: &GrayImage, out: &mut Padded<[i16; 2]>) {
 pub struct KltLevel {
     pub img: Padded<u8>,
     pub deriv: Option<Padded<[i16; 2]>>,
+    /// The padded image with each byte followed by the one a row below:
+    /// `pairs[2 i] = img.data[i]`, `pairs[2 i + 1] = img.data[i + stride]` (0 past the last
+    /// row), so that one 4-byte read at `2 i` holds the 2 x 2 neighbourhood
+    /// `(I00, I10, I01, I11)` of index `i`. Built by [`KltPyramid::new_warped`] for the
+    /// gyro-aided tracker's template (one gather per 8 samples instead of two).
+    pub pairs: Option<Vec<u8>>,
+}
+
+/// [`KltLevel::pairs`] of a padded image into `out` (its buffer reused).
+pub fn row_pairs_into(img: &Padded<u8>, out: &mut Vec<u8>) {
+    let (d, s) = (&img.data, img.stride);
+    let n = d.len();
+    out.resize(2 * n, 0);
+    let split = n.saturating_sub(s);
+    for ((o, &a), &b) in out.chunks_exact_mut(2).zip(&d[..split]).zip(&d[s.min(n)..]) {
+        o[0] = a;
+        o[1] = b;
+    }
+    for (o, &a) in out[2 * split..].chunks_exact_mut(2).zip(&d[split..]) {
+        o[0] = a;
+        o[1] = 0;
+    }
 }
 
 /// The pyramid the Lucas-Kanade tracker works on, built like OpenCV's `calcOpticalFlowPyrLK`
@@ -300,9 +322,38 @@ impl KltPyramid {
         p
     }
 
+    /// The pyramid of an image that will be the template source of the gyro-aided tracker
+    /// ([`crate::klt::track_warped`]): no derivatives, with [`KltLevel::pairs`].
+    pub fn new_warped(img: &GrayImage, max_level: usize, win: usize) -> Self {
+        let mut p = KltPyramid {
+            levels: Vec::new(),
+            pad: win,
+            scratch: Vec::new(),
+        };
+        p.build(img, max_level, win, false, true);
+        p
+    }
+
+    /// [`KltPyramid::new_warped`] into the buffers of this pyramid (see
+    /// [`KltPyramid::rebuild`]).
+    pub fn rebuild_warped(&mut self, img: &GrayImage, max_level: usize, win: usize) {
+        self.build(img, max_level, win, false, true);
+    }
+
     /// Rebuild this pyramid for a new image (same result as [`KltPyramid::new`]), reusing the
     /// buffers of the previous build: no allocation when the image size is unchanged.
     pub fn rebuild(&mut self, img: &GrayImage, max_level: usize, win: usize, with_deriv: bool) {
+        self.build(img, max_level, win, with_deriv, false);
+    }
+
+    fn build(
+        &mut self,
+        img: &GrayImage,
+        max_level: usize,
+        win: usize,
+        with_deriv: bool,
+        with_pairs: bool,
+    ) {
         let pad = win;
         self.pad = pad;
         let mut n = 0;
@@ -324,6 +375,7 @@ impl KltPyramid {
                 self.levels.push(KltLevel {
                     img: Padded::reflect(cur, pad),
                     deriv: None,
+                    pairs: None,
                 });
             } else {
                 self.levels[level].img.reflect_from(cur, pad);
@@ -336,6 +388,13 @@ impl KltPyramid {
                 }
             } else {
                 lv.deriv = None;
+            }
+            if with_pairs {
+                let mut buf = lv.pairs.take().unwrap_or_default();
+                row_pairs_into(&lv.img, &mut buf);
+                lv.pairs = Some(buf);
+            } else {
+                lv.pairs = None;
             }
             n = level + 1;
             let (nw, nh) = (cur.width().div_ceil(2), cur.height().div_ceil(2));
@@ -440,6 +499,31 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn row_pairs_interleave_each_row_with_the_next() {
+        let img = GrayImage::from_fn(9, 5, |x, y| (x * 13 + y * 41 + 7) as u8);
+        let mut p = KltPyramid::new(&img, 1, 4, false);
+        p.rebuild_warped(&img, 1, 4);
+        let q = KltPyramid::new_warped(&img, 1, 4);
+        for (a, b) in p.levels.iter().zip(&q.levels) {
+            assert!(a.deriv.is_none());
+            let (d, s) = (&a.img.data, a.img.stride);
+            let pairs = a.pairs.as_ref().unwrap();
+            assert_eq!(Some(pairs), b.pairs.as_ref());
+            assert_eq!(pairs.len(), 2 * d.len());
+            for i in 0..d.len() {
+                let below = if i + s < d.len() { d[i + s] } else { 0 };
+                assert_eq!((pairs[2 * i], pairs[2 * i + 1]), (d[i], below), "index {i}");
+            }
+        }
+        p.rebuild(&img, 1, 4, true);
+        assert!(
+            p.levels
+                .iter()
+                .all(|l| l.pairs.is_none() && l.deriv.is_some())
+        );
     }
 
     #[test]

@@ -229,14 +229,14 @@ impl FeatureTracker {
         }
         // Built once per image; it is the template pyramid of the next step. No derivatives:
         // the warped-patch template of `track_warped` takes its own (also for seeds with
-        // A = I, i.e. without a gyro rotation).
+        // A = I, i.e. without a gyro rotation); with the row pairs its reads use.
         let (ml, win) = (self.params.klt.max_level, self.params.klt.max_window());
         let pyr = match self.spare.take() {
             Some(mut p) => {
-                p.rebuild(img, ml, win, false);
+                p.rebuild_warped(img, ml, win);
                 p
             }
-            None => KltPyramid::new(img, ml, win, false),
+            None => KltPyramid::new_warped(img, ml, win),
         };
         let mut stats = TrackStats::default();
         if let Some(prev) = self.prev.take() {

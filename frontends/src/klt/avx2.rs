@@ -35,15 +35,20 @@ fn pack8(v: __m256i) -> __m128i {
 /// Per step: the buffer index `X + Y stride` by one `madd` of the packed integer parts
 /// `(X, Y)` with `(1, stride)`; the weight pairs `((128 - a)(128 - b), a (128 - b))` and
 /// `((128 - a) b, a b)` by 16-bit multiplies of `(128 - a, a)` with `(128 - b, 128 - b)` and
-/// `(b, b)`; 4 bytes at the index and one row down by two gathers, of which the low two of
-/// each lane are used, widened by a byte shuffle; the interpolation by two `madd`.
+/// `(b, b)`; the 2 x 2 pixels by one gather from the row pairs `pairs` (`pairs[2 i]`,
+/// `pairs[2 i + 1]` = `img[i]`, `img[i + stride]`) or, without them, by two gathers of 4 bytes
+/// at the index and one row down (the low two of each lane used); a byte shuffle widens them;
+/// the interpolation by two `madd`.
 ///
 /// # Safety
 /// For every sample, with `X = x >> 16`, `Y = y >> 16`: `0 <= x, y < 2^31`,
-/// `X, Y, stride < 2^15` and `Y stride + X + stride + 3 < img.len()`.
+/// `X, Y, stride < 2^15` and `Y stride + X + stride + 3 < img.len()`; `pairs`, when given,
+/// holds `2 img.len()` bytes.
+#[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn patch(
     img: &[u8],
+    pairs: Option<&[u8]>,
     stride: usize,
     origin: [i32; 2],
     row_step: [i32; 2],
@@ -89,15 +94,21 @@ pub(super) unsafe fn patch(
     let one = _mm256_set1_epi32(1 << super::FRAC_BITS);
     let one2 = pair(1 << super::FRAC_BITS, 1 << super::FRAC_BITS);
     let round = _mm256_set1_epi32(1 << (2 * super::FRAC_BITS - 5 - 1));
-    // Bytes (p00, p01, p10, p11) of each lane -> i16 pairs (p00, p01) and (p10, p11).
-    let top = _mm256_setr_epi8(
-        0, -128, 1, -128, 4, -128, 5, -128, 8, -128, 9, -128, 12, -128, 13, -128, //
-        0, -128, 1, -128, 4, -128, 5, -128, 8, -128, 9, -128, 12, -128, 13, -128,
-    );
-    let bottom = _mm256_setr_epi8(
-        2, -128, 3, -128, 6, -128, 7, -128, 10, -128, 11, -128, 14, -128, 15, -128, //
-        2, -128, 3, -128, 6, -128, 7, -128, 10, -128, 11, -128, 14, -128, 15, -128,
-    );
+    // Bytes (p00, p01, p10, p11) of each lane (two gathers from the image) or
+    // (p00, p10, p01, p11) (one gather from the row pairs) -> i16 pairs (p00, p01), (p10, p11).
+    let spread = |b: [i8; 2]| {
+        let mut m = [-128i8; 32];
+        for l in 0..8 {
+            (m[4 * l], m[4 * l + 2]) = (b[0] + 4 * (l as i8 % 4), b[1] + 4 * (l as i8 % 4));
+        }
+        // SAFETY: 32 bytes of the local array.
+        unsafe { _mm256_loadu_si256(m.as_ptr() as *const __m256i) }
+    };
+    let (top, bottom) = match pairs {
+        Some(_) => (spread([0, 2]), spread([1, 3])),
+        None => (spread([0, 1]), spread([2, 3])),
+    };
+    debug_assert!(pairs.is_none_or(|q| q.len() >= 2 * img.len()));
     let base = img.as_ptr();
     let mut k = 0;
     loop {
@@ -110,11 +121,17 @@ pub(super) unsafe fn patch(
         let bb = _mm256_or_si256(b, _mm256_slli_epi32::<16>(b));
         let w_top = _mm256_mullo_epi16(pa, _mm256_sub_epi16(one2, bb));
         let w_bottom = _mm256_mullo_epi16(pa, bb);
-        // SAFETY: the caller guarantees 4 readable bytes at i and at i + stride per lane.
+        // SAFETY: the caller guarantees 4 readable bytes at i and at i + stride per lane, and
+        // at 2 i of the row pairs (2 i + 3 < 2 img.len() <= pairs.len()).
         let g = unsafe {
-            let t = _mm256_i32gather_epi32::<1>(base as *const i32, idx);
-            let b = _mm256_i32gather_epi32::<1>(base.add(stride) as *const i32, idx);
-            _mm256_blend_epi16::<0b1010_1010>(t, _mm256_slli_epi32::<16>(b))
+            match pairs {
+                Some(q) => _mm256_i32gather_epi32::<2>(q.as_ptr() as *const i32, idx),
+                None => {
+                    let t = _mm256_i32gather_epi32::<1>(base as *const i32, idx);
+                    let b = _mm256_i32gather_epi32::<1>(base.add(stride) as *const i32, idx);
+                    _mm256_blend_epi16::<0b1010_1010>(t, _mm256_slli_epi32::<16>(b))
+                }
+            }
         };
         let v = _mm256_add_epi32(
             _mm256_madd_epi16(_mm256_shuffle_epi8(g, top), w_top),
