@@ -113,6 +113,19 @@ impl EstimatorConfig {
     }
 
     /// Parse a TOML configuration (unknown keys are errors) and validate it.
+    /// The configuration for a log whose `body -> range` mount is `log_mount` (`p_SinB`, body
+    /// axes; `None` when the log does not carry one): the log's mount replaces `height.p_rinb`
+    /// unless the configuration set it explicitly ([`HeightKfConfig::p_rinb_set`]: the
+    /// document gave it), which then wins. The one place of this rule
+    /// ([`crate::build_estimator`] applies it).
+    pub fn with_range_mount(&self, log_mount: Option<nalgebra::Vector3<f64>>) -> EstimatorConfig {
+        let mut c = self.clone();
+        if let (Some(p), false) = (log_mount, self.height.p_rinb_set) {
+            c.height.p_rinb = p.into();
+        }
+        c
+    }
+
     pub fn from_toml_str(s: &str) -> Result<Self, EstimatorError> {
         let cfg: EstimatorConfig =
             toml::from_str(s).map_err(|e| EstimatorError::Config(e.to_string()))?;
@@ -145,6 +158,38 @@ mod tests {
         assert!(e.to_string().contains("kpp"), "{e}");
         let e = EstimatorConfig::from_toml_str("[cf]\nkp = -1.0\n").unwrap_err();
         assert!(e.to_string().contains("cf.kp"), "{e}");
+    }
+
+    #[test]
+    fn the_logs_range_mount_is_used_unless_the_config_sets_it() {
+        let log = Some(nalgebra::Vector3::new(0.0, 0.0, -0.03));
+        let plain = EstimatorConfig::from_toml_str("[vio]\n").unwrap();
+        assert!(!plain.height.p_rinb_set);
+        assert_eq!(plain.with_range_mount(log).height.p_rinb, [0.0, 0.0, -0.03]);
+        // a log without a mount leaves the configuration's value
+        assert_eq!(plain.with_range_mount(None).height.p_rinb, [0.0; 3]);
+        let toml =
+            EstimatorConfig::from_toml_str("[height]\np_rinb = [0.0, 0.0, -0.05]\n").unwrap();
+        let json =
+            EstimatorConfig::from_json_str(r#"{"height": {"p_rinb": [0.0, 0.0, -0.05]}}"#).unwrap();
+        for c in [toml, json] {
+            assert!(c.height.p_rinb_set);
+            assert_eq!(c.with_range_mount(log).height.p_rinb, [0.0, 0.0, -0.05]);
+        }
+        // other height keys do not count as setting the mount; unknown keys stay errors
+        let c = EstimatorConfig::from_toml_str("[height]\nmax_tilt_deg = 45.0\n").unwrap();
+        assert!(!c.height.p_rinb_set);
+        assert_eq!(c.with_range_mount(log).height.p_rinb, [0.0, 0.0, -0.03]);
+        let e = EstimatorConfig::from_toml_str("[height]\np_rin = [0.0, 0.0, 0.0]\n").unwrap_err();
+        assert!(e.to_string().contains("p_rin"), "{e}");
+        // a mount chosen in code wins when marked so
+        let mut coded = EstimatorConfig::default();
+        coded.height.p_rinb = [0.01, 0.0, -0.02];
+        coded.height.p_rinb_set = true;
+        assert_eq!(
+            coded.with_range_mount(log).height.p_rinb,
+            [0.01, 0.0, -0.02]
+        );
     }
 
     #[test]

@@ -191,17 +191,73 @@ impl AxisKf {
 }
 
 /// Height configuration: axis filter plus the range-sensor geometry.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+///
+/// `p_rinb` is optional in a configuration document: when the document gives it,
+/// [`HeightKfConfig::p_rinb_set`] is true and it wins over a log's own `body -> range` mount;
+/// otherwise a log's mount replaces it ([`crate::EstimatorConfig::with_range_mount`], applied by
+/// [`crate::build_estimator`]). Equality ignores where `p_rinb` came from.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(from = "HeightKfDoc")]
 pub struct HeightKfConfig {
     pub kf: AxisKfConfig,
-    /// Range-sensor origin in body axes (m).
+    /// Range-sensor origin in body axes (m). Default 0 (the c.g.).
     pub p_rinb: [f64; 3],
+    /// Whether `p_rinb` was given by the configuration document (set it when code chooses a
+    /// mount that a log's mount must not replace).
+    #[serde(skip)]
+    pub p_rinb_set: bool,
     /// Ranges are ignored when the tilt of `z_B` exceeds this (deg).
     pub max_tilt_deg: f64,
     /// Valid range interval (m).
     pub min_range_m: f64,
     pub max_range_m: f64,
+}
+
+impl PartialEq for HeightKfConfig {
+    fn eq(&self, o: &Self) -> bool {
+        self.kf == o.kf
+            && self.p_rinb == o.p_rinb
+            && self.max_tilt_deg == o.max_tilt_deg
+            && self.min_range_m == o.min_range_m
+            && self.max_range_m == o.max_range_m
+    }
+}
+
+/// [`HeightKfConfig`] as written in a configuration document (`p_rinb` optional).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct HeightKfDoc {
+    kf: AxisKfConfig,
+    p_rinb: Option<[f64; 3]>,
+    max_tilt_deg: f64,
+    min_range_m: f64,
+    max_range_m: f64,
+}
+
+impl Default for HeightKfDoc {
+    fn default() -> Self {
+        let d = HeightKfConfig::default();
+        HeightKfDoc {
+            kf: d.kf,
+            p_rinb: None,
+            max_tilt_deg: d.max_tilt_deg,
+            min_range_m: d.min_range_m,
+            max_range_m: d.max_range_m,
+        }
+    }
+}
+
+impl From<HeightKfDoc> for HeightKfConfig {
+    fn from(d: HeightKfDoc) -> Self {
+        HeightKfConfig {
+            kf: d.kf,
+            p_rinb: d.p_rinb.unwrap_or_default(),
+            p_rinb_set: d.p_rinb.is_some(),
+            max_tilt_deg: d.max_tilt_deg,
+            min_range_m: d.min_range_m,
+            max_range_m: d.max_range_m,
+        }
+    }
 }
 
 impl Default for HeightKfConfig {
@@ -212,6 +268,7 @@ impl Default for HeightKfConfig {
                 ..AxisKfConfig::default()
             },
             p_rinb: [0.0; 3],
+            p_rinb_set: false,
             max_tilt_deg: 60.0,
             min_range_m: 0.05,
             max_range_m: 14.0,

@@ -40,12 +40,18 @@ pub use vio::{VioOutput, VioPose, VisualOdometry};
 
 /// Build the estimator a configuration asks for, for the sensors of `streams`: with the VIO
 /// pipeline on the frame camera (`vio.frontend = "frames"`) or the event camera (`"events"`)
-/// when `vio.enabled`, without vision otherwise. Errors name what is missing.
+/// when `vio.enabled`, without vision otherwise; the range sensor at the log's `body -> range`
+/// mount (`streams.range_mount`) unless the configuration sets `height.p_rinb`
+/// ([`EstimatorConfig::with_range_mount`]). Errors name what is missing.
 pub fn build_estimator(
     cfg: &EstimatorConfig,
     streams: &ftq_core::msg::Streams,
 ) -> Result<Estimator, EstimatorError> {
-    build_estimator_for(cfg, streams.camera.as_ref(), streams.event_camera.as_ref())
+    build_estimator_for(
+        &cfg.with_range_mount(streams.range_mount),
+        streams.camera.as_ref(),
+        streams.event_camera.as_ref(),
+    )
 }
 
 /// As [`build_estimator`], from the camera calibrations alone (what the closed loop has).

@@ -655,6 +655,22 @@ impl VioPipeline {
         &self.smoother_cfg
     }
 
+    /// The smoother's window (`backend = "smoother"`): per frame, oldest first, its time, IMU
+    /// state (the smoother's body is the IMU), bias and whether it is a keyframe; None before
+    /// the first frame after a (re-)initialization.
+    pub fn smoother_window(
+        &self,
+    ) -> Option<
+        Vec<(
+            Nanos,
+            ftq_factors::imu::NavState,
+            ftq_factors::imu::ImuBias,
+            bool,
+        )>,
+    > {
+        self.smoother.as_ref().map(|s| s.window_states())
+    }
+
     /// The smoother's gyro-bias estimate at its newest frame (rad/s, IMU axes), when the
     /// smoother back-end has solved a frame since the last (re-)initialization.
     pub fn smoother_gyro_bias(&self) -> Option<Vector3<f64>> {
