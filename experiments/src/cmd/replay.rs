@@ -70,50 +70,31 @@ pub fn load_log(path: &Path) -> Result<Streams> {
     Ok(log.streams)
 }
 
-/// An estimator configuration file, and whether it sets the range mount `height.p_rinb` itself.
-fn load_config(path: &Path) -> Result<(EstimatorConfig, bool)> {
+/// An estimator configuration file (TOML, or JSON by its extension). Whether it sets the range
+/// mount `height.p_rinb` is recorded in the configuration (`height.p_rinb_set`):
+/// `ftq_estimator::build_estimator` then keeps it instead of the log's mount.
+fn load_config(path: &Path) -> Result<EstimatorConfig> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let json = path.extension().is_some_and(|e| e == "json");
-    let cfg = if json {
+    let cfg = if path.extension().is_some_and(|e| e == "json") {
         EstimatorConfig::from_json_str(&text)
     } else {
         EstimatorConfig::from_toml_str(&text)
     }
     .with_context(|| format!("estimator config {}", path.display()))?;
-    // The file parsed as a config above, so it parses as a generic document too.
-    let sets_mount = if json {
-        serde_json::from_str::<serde_json::Value>(&text)
-            .ok()
-            .is_some_and(|v| v.pointer("/height/p_rinb").is_some())
-    } else {
-        toml::from_str::<toml::Table>(&text).ok().is_some_and(|t| {
-            t.get("height")
-                .and_then(|h| h.as_table())
-                .is_some_and(|h| h.contains_key("p_rinb"))
-        })
-    };
-    Ok((cfg, sets_mount))
-}
-
-/// The estimator's range-sensor mount for a log: the log's own `body -> range` transform,
-/// unless the configuration file sets `height.p_rinb` explicitly (then that wins).
-pub fn apply_range_mount(cfg: &mut EstimatorConfig, streams: &Streams, config_sets_it: bool) {
-    if let (Some(p), false) = (streams.range_mount, config_sets_it) {
-        cfg.height.p_rinb = p.into();
-    }
+    Ok(cfg)
 }
 
 pub fn run(a: ReplayArgs) -> Result<()> {
-    let (mut cfg, config_sets_mount) = match &a.config {
+    let mut cfg = match &a.config {
         Some(p) => load_config(p)?,
-        None => (EstimatorConfig::default(), false),
+        None => EstimatorConfig::default(),
     };
     if let Some(f) = a.frontend {
         cfg.vio.frontend = f;
     }
     let streams = load_log(&a.log)?;
-    apply_range_mount(&mut cfg, &streams, config_sets_mount);
+    // the range mount: the log's, unless the config file sets it (in build_estimator)
     let est = ftq_estimator::build_estimator(&cfg, &streams)
         .with_context(|| format!("ftq replay {}: building the estimator", a.log.display()))?;
     let opts = ReplayOptions {
@@ -231,38 +212,16 @@ mod tests {
     }
 
     #[test]
-    fn the_logs_range_mount_is_used_unless_the_config_sets_it() {
-        let log = Streams {
-            range_mount: Some(Vector3::new(0.0, 0.0, -0.03)),
-            ..Default::default()
-        };
-        let (mut cfg, sets) = load_config(&write("plain.toml", "[vio]\n")).unwrap();
-        assert!(!sets);
-        apply_range_mount(&mut cfg, &log, sets);
-        assert_eq!(cfg.height.p_rinb, [0.0, 0.0, -0.03]);
-
-        let (mut cfg, sets) = load_config(&write(
-            "mount.toml",
-            "[height]\np_rinb = [0.0, 0.0, -0.05]\n",
-        ))
-        .unwrap();
-        assert!(sets);
-        apply_range_mount(&mut cfg, &log, sets);
-        assert_eq!(cfg.height.p_rinb, [0.0, 0.0, -0.05]);
-
-        let (mut cfg, sets) = load_config(&write(
-            "mount.json",
-            r#"{"height": {"p_rinb": [0.0, 0.0, -0.05]}}"#,
-        ))
-        .unwrap();
-        assert!(sets);
-        apply_range_mount(&mut cfg, &log, sets);
-        assert_eq!(cfg.height.p_rinb, [0.0, 0.0, -0.05]);
-
-        // A log without a mount leaves the config's value.
-        let mut cfg = EstimatorConfig::default();
-        let before = cfg.height.p_rinb;
-        apply_range_mount(&mut cfg, &Streams::default(), false);
-        assert_eq!(cfg.height.p_rinb, before);
+    fn the_logs_range_mount_is_used_unless_the_config_file_sets_it() {
+        let log = Some(Vector3::new(0.0, 0.0, -0.03));
+        let cfg = load_config(&write("plain.toml", "[vio]\n")).unwrap();
+        assert_eq!(cfg.with_range_mount(log).height.p_rinb, [0.0, 0.0, -0.03]);
+        for (name, text) in [
+            ("mount.toml", "[height]\np_rinb = [0.0, 0.0, -0.05]\n"),
+            ("mount.json", r#"{"height": {"p_rinb": [0.0, 0.0, -0.05]}}"#),
+        ] {
+            let cfg = load_config(&write(name, text)).unwrap();
+            assert_eq!(cfg.with_range_mount(log).height.p_rinb, [0.0, 0.0, -0.05]);
+        }
     }
 }

@@ -13,7 +13,7 @@
 //! serialized [`EstimatorConfig`] and parsed back, so an unknown key is an error naming it.
 
 use super::common::{csv_table, markdown_table, mean_std};
-use crate::cmd::replay::{apply_range_mount, load_log};
+use crate::cmd::replay::load_log;
 use crate::flight::{EstimatorMode, FlightOptions, fly};
 use crate::scenarios;
 use crate::sweep::{CellResult, Experiment, write_atomic};
@@ -247,10 +247,11 @@ impl Experiment for AblateRange {
         let log = self.dataset(dir, &c.camera, c.seed)?;
         let streams = load_log(&log)?;
         // The range sensor's mount: from the log (`body -> range` on /tf_static), as `ftq replay`
-        // takes it; logs recorded before the mount was logged keep the scenario's, the one the
-        // datasets are recorded from.
+        // takes it (`build_estimator`); logs recorded before the mount was logged keep the
+        // scenario's, the one the datasets are recorded from (not marked as set, so that the
+        // log's mount replaces it).
         cfg.height.p_rinb = scenarios::square().sensors.range.p_SinB;
-        apply_range_mount(&mut cfg, &streams, false);
+        cfg.height.p_rinb_set = false;
         cfg.vio.frontend = if c.camera == "events" {
             ftq_estimator::FrontendKind::Events
         } else {
