@@ -11,7 +11,8 @@
 //! - [`reprojection`]: [`ReprojectionFactor`] over (pose `T_WB`, world landmark) through `T_BC`,
 //!   generic over `ftq_core::camera::Camera`, explicit behind-camera handling;
 //! - [`range_height`]: [`RangeHeightFactor`], the third term of Sun et al. (2021) eq. (14);
-//! - [`priors`]: [`PositionYawFactor`] (fixation of the oldest frame), [`GravityDirectionFactor`]
+//! - [`priors`]: [`PositionWorldYawFactor`] (fixation of the oldest frame), [`PositionYawFactor`]
+//!   (its ZYX-yaw variant), [`GravityDirectionFactor`]
 //!   (roll/pitch prior); generic priors are `ftq_solver::PriorFactor`;
 //! - [`smoother`]: the keyframe fixed-lag smoother ([`smoother::Smoother`],
 //!   [`smoother::SmootherConfig`]);

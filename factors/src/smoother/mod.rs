@@ -18,8 +18,10 @@
 //! appended to the previous frame's segment (re-integrated at that frame's bias). When there are
 //! more than `K` keyframes the oldest frame leaves:
 //! - [`Marginalization::Drop`] (default, the paper): its factors are dropped; the new oldest
-//!   frame's position and yaw are fixed at their current estimates ([`FixationConfig`]) with a
-//!   weak prior on its bias;
+//!   frame's position and its rotation about world z are fixed at their current estimates
+//!   ([`FixationConfig`], [`crate::PositionWorldYawFactor`]; tilt free, so that the window's
+//!   tilt corrections of that frame do not rotate the window in yaw, as fixing its ZYX yaw did
+//!   on a tilted spinning body) with a weak prior on its bias;
 //! - [`Marginalization::Schur`]: its pose, velocity and bias are marginalized out of its priors
 //!   and its IMU factor into a Gaussian prior on the next frame ([`marginal`]); its visual
 //!   factors are dropped so that landmarks stay independent for the Schur solver.
