@@ -744,6 +744,8 @@ struct Solve {
     max_iters: usize,
     eps2: f64,
     min_eig: f32,
+    /// Compute the final error `LkResult::err` on level 0 (else it stays 0).
+    final_error: bool,
 }
 
 /// The Lucas-Kanade iterations on one level given a template (OpenCV's loop): updates
@@ -756,6 +758,7 @@ fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Sol
         max_iters,
         eps2,
         min_eig,
+        final_error,
     } = cfg;
     let img_j: &Padded<u8> = &next.img;
     let half = (win as f32 - 1.0) * 0.5;
@@ -822,6 +825,9 @@ fn solve_level(next: &KltLevel, g: (i64, i64, i64), res: &mut LkResult, cfg: Sol
             res.ok = false;
             return;
         }
+        if !final_error {
+            return;
+        }
         // Exact integer sum (OpenCV accumulates the same terms in f32).
         let e = abs_err(
             img_j,
@@ -884,6 +890,7 @@ fn track_level(
             max_iters,
             eps2,
             min_eig,
+            final_error: true,
         },
         s,
     );
@@ -899,6 +906,9 @@ pub struct WarpedParams {
     pub max_iters: usize,
     pub epsilon: f64,
     pub min_eig_threshold: f32,
+    /// Compute [`LkResult::err`] (OpenCV's mean absolute residual, one more pass over the
+    /// level-0 window); `false` leaves it 0 (the final window check still runs).
+    pub final_error: bool,
 }
 
 impl Default for WarpedParams {
@@ -910,6 +920,7 @@ impl Default for WarpedParams {
             max_iters: 30,
             epsilon: 0.01,
             min_eig_threshold: 1e-4,
+            final_error: true,
         }
     }
 }
@@ -1057,6 +1068,7 @@ fn track_warped_impl(
                     max_iters: params.max_iters.min(100),
                     eps2: eps * eps,
                     min_eig: params.min_eig_threshold,
+                    final_error: params.final_error,
                 },
                 &s,
             );
@@ -1376,6 +1388,25 @@ mod tests {
                 assert!(a.iter().filter(|r| r.ok).count() > 100);
                 assert_eq!(a, b);
             }
+        }
+    }
+
+    #[test]
+    fn final_error_off_keeps_positions_and_status() {
+        let i0 = texture(200, 160, (0.0, 0.0), 0.0);
+        let i1 = texture(200, 160, (1.5, -0.7), 0.3);
+        let p0 = KltPyramid::new_warped(&i0, 1, 24);
+        let p1 = KltPyramid::new(&i1, 1, 24, false);
+        let seeds = random_seeds(300, 200.0, 160.0, 13);
+        let on = track_warped(&p0, &p1, &seeds, &WarpedParams::default());
+        let params = WarpedParams {
+            final_error: false,
+            ..WarpedParams::default()
+        };
+        let off = track_warped(&p0, &p1, &seeds, &params);
+        assert!(on.iter().filter(|r| r.ok && r.err > 0.0).count() > 100);
+        for (a, b) in on.iter().zip(&off) {
+            assert_eq!((a.pos, a.ok, 0.0), (b.pos, b.ok, b.err));
         }
     }
 

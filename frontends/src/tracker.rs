@@ -293,7 +293,12 @@ impl FeatureTracker {
             }
         }
         stats.lost_klt += self.tracks.len() - seeds.len();
-        let fwd = track_warped(prev, cur, &seeds, &self.params.klt);
+        // The tracker reads only the status and position of a KLT result, not its error.
+        let klt = WarpedParams {
+            final_error: false,
+            ..self.params.klt.clone()
+        };
+        let fwd = track_warped(prev, cur, &seeds, &klt);
         // Backward pass from the tracked positions.
         let mut back_seeds = Vec::with_capacity(seeds.len());
         let mut back_idx = Vec::with_capacity(seeds.len());
@@ -326,11 +331,11 @@ impl FeatureTracker {
             BackwardPass::FromStart { max_level } => {
                 let klt = WarpedParams {
                     max_level: max_level.min(self.params.klt.max_level),
-                    ..self.params.klt.clone()
+                    ..klt
                 };
                 track_warped(cur, prev, &back_seeds, &klt)
             }
-            BackwardPass::Independent => track_warped(cur, prev, &back_seeds, &self.params.klt),
+            BackwardPass::Independent => track_warped(cur, prev, &back_seeds, &klt),
         };
         let fb2 = self.params.fb_threshold_px * self.params.fb_threshold_px;
         let mut cand: Vec<(usize, Vector2<f64>, Vector3<f64>)> = Vec::new();
