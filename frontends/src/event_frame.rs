@@ -52,6 +52,21 @@ use nalgebra::{Vector2, Vector3};
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+mod warp;
+
+use warp::{BLOCK, Block, BlockParams, Lens};
+
+/// The CPU runs the AVX2 + FMA kernels.
+fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
 
 /// Camera motion over an event window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,7 +117,12 @@ pub struct EventFrameBuilder {
     height: usize,
     /// Unit bearing per pixel divided by its z (`(x/z, y/z)`), NaN where unprojection fails.
     rays: Vec<[f32; 2]>,
-    proj: Projector,
+    /// Image bounds and the fast projection.
+    lens: Lens,
+    /// Scratch of one block of events.
+    blk: Box<Block>,
+    /// Use the AVX2 + FMA kernels (the CPU has them).
+    simd: bool,
     /// Vote buffer: all zero between builds unless `keep_votes` (the normalisation pass clears
     /// it while it reads it).
     votes: Vec<f32>,
@@ -130,7 +150,9 @@ impl EventFrameBuilder {
             width: w,
             height: h,
             rays,
-            proj: Projector::new(&cam),
+            lens: Lens::new(&cam, w, h),
+            blk: Block::new(),
+            simd: simd_available(),
             votes: vec![0.0; w * h],
             keep_votes: false,
             dirty: false,
@@ -206,122 +228,18 @@ impl EventFrameBuilder {
         }
         self.dirty = true;
         match motion {
-            Some(m) if !events.is_empty() => self.vote_warped(events, t_ref, m),
+            // No event can land inside a sensor narrower than 2 pixels (bilinear region empty).
+            Some(m) if !events.is_empty() && w >= 2 && h >= 2 => self.vote_warped(events, t_ref, m),
+            Some(_) => {}
             _ => {
                 for e in events {
-                    self.votes[e.y as usize * w + e.x as usize] +=
-                        if e.polarity { 1.0 } else { -1.0 };
+                    self.votes[e.y as usize * w + e.x as usize] += polarity_sign(e.polarity);
                 }
             }
         }
         let frame = self.finish(t_ref, events.len());
         self.dirty = self.keep_votes;
         Ok(frame)
-    }
-
-    /// Warp every event to `t_ref` with the fast path, one block of at most [`BLOCK`] events at a
-    /// time; `sink` gets each block with its warped pixels (`Block::px`, `Block::py`, valid where
-    /// `Block::ok != 0`).
-    #[inline(always)]
-    #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
-    fn warp_blocks(
-        &self,
-        events: &[Event],
-        t_ref: Nanos,
-        m: &WindowMotion,
-        sink: &mut impl BlockSink,
-    ) {
-        let w = self.width;
-        let (wl, hl) = ((self.width - 1) as f32, (self.height - 1) as f32);
-        let z = m.depth_m;
-        let wn = m.omega_c.norm();
-        // Longest block (ns): the camera turns by at most 2 BLOCK_HALF_ANGLE within a block.
-        let max_span = if wn > 0.0 {
-            (2.0 * BLOCK_HALF_ANGLE / wn * 1e9).min(1e15) as i64
-        } else {
-            i64::MAX
-        };
-        let vel = m
-            .velocity_c
-            .map_or([0.0f32; 3], |v| [v.x as f32, v.y as f32, v.z as f32]);
-        let what = so3::hat(&m.omega_c);
-        let w2 = what * what * 0.5;
-        let mut blk = Block::new();
-        let mut start = 0;
-        while start < events.len() {
-            let t_s = events[start].t_ns;
-            // The block ends before the first event later than `t_s + max_span` (the times are
-            // ordered: a binary search) or after `BLOCK` events.
-            let lim = (start + BLOCK).min(events.len());
-            let t_max = t_s.saturating_add(max_span);
-            let end = start + 1 + events[start + 1..lim].partition_point(|e| e.t_ns <= t_max);
-            let evs = &events[start..end];
-            let t_b = t_s + (evs[evs.len() - 1].t_ns - t_s) / 2;
-            // R(t) = R_b Exp(omega d) ~ R_b (I + d W + d^2 W^2 / 2), d = t - t_b, |omega d| <= 5e-3;
-            // the depth z folds into the matrices (X = z (rx, ry, 1)).
-            let rb = so3::exp(&(m.omega_c * ns_to_s(t_b - t_ref)));
-            let (p0, p1, p2) = (rb * z, rb * what * z, rb * w2 * z);
-            let mat = |q: &nalgebra::Matrix3<f64>| -> [f32; 9] {
-                std::array::from_fn(|i| q[(i / 3, i % 3)] as f32)
-            };
-            let (p0, p1, p2) = (mat(&p0), mat(&p1), mat(&p2));
-            blk.n = evs.len();
-            for (k, e) in evs.iter().enumerate() {
-                // NaN bearings (no unprojection) make the point NaN, which fails `front` below.
-                let ray = self.rays[e.y as usize * w + e.x as usize];
-                blk.rx[k] = ray[0];
-                blk.ry[k] = ray[1];
-                blk.d[k] = ns_to_s(e.t_ns - t_b) as f32;
-                blk.tr[k] = ns_to_s(e.t_ns - t_ref) as f32;
-                blk.pol[k] = if e.polarity { 1.0 } else { -1.0 };
-            }
-            // Rotation, translation and the model-independent part of the projection (all lanes;
-            // lanes past `n` hold stale but finite values and are ignored).
-            {
-                let Block {
-                    rx,
-                    ry,
-                    d,
-                    tr,
-                    px,
-                    py,
-                    r2,
-                    ok,
-                    ..
-                } = &mut blk;
-                for k in 0..BLOCK {
-                    let (a, b, dk) = (rx[k], ry[k], d[k]);
-                    let row = |i: usize| {
-                        let r0 = p0[i] * a + p0[i + 1] * b + p0[i + 2];
-                        let r1 = p1[i] * a + p1[i + 1] * b + p1[i + 2];
-                        let r2 = p2[i] * a + p2[i + 1] * b + p2[i + 2];
-                        r0 + dk * (r1 + dk * r2)
-                    };
-                    let t = tr[k];
-                    let x = row(0) + vel[0] * t;
-                    let y = row(3) + vel[1] * t;
-                    let zz = row(6) + vel[2] * t;
-                    // The models' "in front" test z > 1e-6 |p| (branch-free: `&`, selects).
-                    let front = (zz > 0.0) & (zz * zz > 1e-12 * (x * x + y * y + zz * zz));
-                    let iz = 1.0 / zz;
-                    let mx = if front { x * iz } else { 0.0 };
-                    let my = if front { y * iz } else { 0.0 };
-                    px[k] = mx;
-                    py[k] = my;
-                    r2[k] = mx * mx + my * my;
-                    ok[k] = if front { 1.0 } else { 0.0 };
-                }
-            }
-            self.proj.finish(&mut blk);
-            for k in 0..BLOCK {
-                let (x, y) = (blk.px[k], blk.py[k]);
-                // `>=` also rejects NaN.
-                let inside = (x >= 0.0) & (y >= 0.0) & (x < wl) & (y < hl);
-                blk.ok[k] = if inside { blk.ok[k] } else { 0.0 };
-            }
-            sink.block(evs, &blk);
-            start = end;
-        }
     }
 
     /// The warped pixel of every event (fast path; `None` when it leaves the camera's domain or
@@ -332,16 +250,49 @@ impl EventFrameBuilder {
         t_ref: Nanos,
         motion: &WindowMotion,
     ) -> Vec<Option<[f32; 2]>> {
-        struct Collect(Vec<Option<[f32; 2]>>);
-        impl BlockSink for Collect {
-            fn block(&mut self, evs: &[Event], b: &Block) {
-                self.0
-                    .extend((0..evs.len()).map(|k| (b.ok[k] != 0.0).then_some([b.px[k], b.py[k]])));
-            }
-        }
-        let mut out = Collect(Vec::with_capacity(events.len()));
-        self.warp_blocks(events, t_ref, motion, &mut out);
-        out.0
+        self.warp_positions_with(events, t_ref, motion, self.simd)
+    }
+
+    /// [`EventFrameBuilder::warp_positions`] with the AVX2 kernel (`simd`, when the CPU has it)
+    /// or the scalar reference.
+    fn warp_positions_with(
+        &self,
+        events: &[Event],
+        t_ref: Nanos,
+        motion: &WindowMotion,
+        simd: bool,
+    ) -> Vec<Option<[f32; 2]>> {
+        let mut out = Vec::with_capacity(events.len());
+        let mut blk = Block::new();
+        let mut lanes = [(0.0f32, 0.0f32, false); BLOCK];
+        let lens = &self.lens;
+        for_each_block(
+            &self.rays,
+            self.width,
+            events,
+            t_ref,
+            motion,
+            &mut blk,
+            |bp, blk| {
+                #[cfg(target_arch = "x86_64")]
+                if simd {
+                    // SAFETY: `simd` is only set when the CPU has AVX2 and FMA.
+                    unsafe { avx2::positions(lens, bp, blk, &mut lanes) };
+                    out.extend(
+                        lanes[..blk.n]
+                            .iter()
+                            .map(|&(u, v, ok)| ok.then_some([u, v])),
+                    );
+                    return;
+                }
+                let _ = simd;
+                out.extend((0..blk.n).map(|k| {
+                    let (u, v, ok) = warp::warp_lane(lens, bp, blk, k);
+                    ok.then_some([u, v])
+                }));
+            },
+        );
+        out
     }
 
     /// The reference warp of one event in `f64`, straight from the model: `Exp` of the rotation
@@ -360,35 +311,36 @@ impl EventFrameBuilder {
         self.cam.project(&xr).map(|p| [p.x, p.y])
     }
 
-    /// Warp and vote, with an AVX2 build of the block loops when the CPU has it (same
-    /// arithmetic: Rust never fuses multiply-adds, so both builds give identical votes).
+    /// Warp and vote: per block the footprints (AVX2 + FMA kernel when the CPU has them, else
+    /// the scalar reference; the same bits) and their addition to the votes.
     fn vote_warped(&mut self, events: &[Event], t_ref: Nanos, m: &WindowMotion) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
-                return unsafe { self.vote_warped_avx2(events, t_ref, m) };
-            }
-        }
-        self.vote_warped_impl(events, t_ref, m)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn vote_warped_avx2(&mut self, events: &[Event], t_ref: Nanos, m: &WindowMotion) {
-        self.vote_warped_impl(events, t_ref, m)
-    }
-
-    #[inline(always)]
-    fn vote_warped_impl(&mut self, events: &[Event], t_ref: Nanos, m: &WindowMotion) {
-        let mut voter = Voter {
-            w: self.width,
-            votes: std::mem::take(&mut self.votes),
-            idx: [0; BLOCK],
-            wt: [[0.0; BLOCK]; 4],
-        };
-        self.warp_blocks(events, t_ref, m, &mut voter);
-        self.votes = voter.votes;
+        let simd = self.simd;
+        let lens = &self.lens;
+        let votes = &mut self.votes;
+        for_each_block(
+            &self.rays,
+            self.width,
+            events,
+            t_ref,
+            m,
+            &mut self.blk,
+            |bp, blk| {
+                #[cfg(target_arch = "x86_64")]
+                if simd {
+                    // SAFETY: `simd` is only set when the CPU has AVX2 and FMA; the footprint
+                    // indices are clamped to `lens.max_idx`, so the four pixels of each lie in
+                    // the `w x h` vote buffer.
+                    unsafe {
+                        avx2::footprints(lens, bp, blk);
+                        avx2::scatter(lens, blk, votes);
+                    }
+                    return;
+                }
+                let _ = simd;
+                warp::footprints_scalar(lens, bp, blk);
+                warp::scatter_scalar(lens, blk, votes);
+            },
+        );
     }
 
     /// Statistics (one pass, `f32` lanes summed into `f64` per block of 256 pixels) and 8-bit
@@ -443,11 +395,6 @@ impl EventFrameBuilder {
     }
 }
 
-/// Events per block of the fast warp.
-const BLOCK: usize = 256;
-/// Largest rotation (rad) between an event and its block's reference time: the second-order
-/// expansion of `Exp(omega d)` then errs by at most `(5e-3)^3 / 6 = 2e-8` rad.
-const BLOCK_HALF_ANGLE: f64 = 5e-3;
 /// `2^23`: adding it rounds an `f32` in `[0, 2^22)` to an integer held in the low mantissa bits.
 const MAGIC: f32 = 8_388_608.0;
 
@@ -507,248 +454,62 @@ fn lane_sum(a: &[f32; 8]) -> f64 {
     a.iter().map(|&v| v as f64).sum::<f64>()
 }
 
-/// `floor(v)` for `0 <= v < 2^22` without the (scalar, saturating) float-to-int cast.
-#[inline(always)]
-fn floor_small(v: f32) -> f32 {
-    let r = (v + MAGIC) - MAGIC;
-    if r > v { r - 1.0 } else { r }
-}
-
-/// The integer value of an integral `f32` in `[0, 2^22)`.
-#[inline(always)]
-fn int_small(v: f32) -> u32 {
-    (v + MAGIC).to_bits() & 0x7F_FFFF
-}
-
-/// Receiver of the warped blocks of `EventFrameBuilder::warp_blocks`.
-trait BlockSink {
-    fn block(&mut self, evs: &[Event], blk: &Block);
-}
-
-/// Bilinear voting of warped blocks into the vote buffer.
-struct Voter {
-    w: usize,
-    votes: Vec<f32>,
-    idx: [u32; BLOCK],
-    wt: [[f32; BLOCK]; 4],
-}
-
-impl BlockSink for Voter {
-    #[inline(always)]
-    #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
-    fn block(&mut self, evs: &[Event], blk: &Block) {
-        let w = self.w;
-        // Bilinear footprint (vectorisable): floor by the 2^23 rounding trick (exact for
-        // 0 <= v < 2^22; invalid lanes are zeroed first), weights times the polarity, 0 for
-        // invalid events, which then add nothing to pixel 0.
-        for k in 0..BLOCK {
-            let ok = blk.ok[k] != 0.0;
-            let (x, y) = if ok {
-                (blk.px[k], blk.py[k])
-            } else {
-                (0.0, 0.0)
-            };
-            let (fx, fy) = (floor_small(x), floor_small(y));
-            let (a, b) = (x - fx, y - fy);
-            self.idx[k] = int_small(fy) * w as u32 + int_small(fx);
-            let p = if ok { blk.pol[k] } else { 0.0 };
-            let (pa, pb) = (p * a, p - p * a);
-            self.wt[0][k] = pb - pb * b;
-            self.wt[1][k] = pa - pa * b;
-            self.wt[2][k] = pb * b;
-            self.wt[3][k] = pa * b;
+/// Cut `events` into blocks (at most [`BLOCK`] events, rotation within
+/// [`warp::BLOCK_HALF_ANGLE`] of the middle, shorter than [`warp::MAX_BLOCK_SPAN_NS`]), fill the
+/// block's arrays (bearing, time from the middle, polarity) and hand each to `f` with its
+/// homography terms.
+fn for_each_block(
+    rays: &[[f32; 2]],
+    width: usize,
+    events: &[Event],
+    t_ref: Nanos,
+    m: &WindowMotion,
+    blk: &mut Block,
+    mut f: impl FnMut(&BlockParams, &mut Block),
+) {
+    let wn = m.omega_c.norm();
+    // Longest block (ns): the camera turns by at most 2 BLOCK_HALF_ANGLE within a block.
+    let max_span = if wn > 0.0 {
+        (2.0 * warp::BLOCK_HALF_ANGLE / wn * 1e9).min(warp::MAX_BLOCK_SPAN_NS as f64) as i64
+    } else {
+        warp::MAX_BLOCK_SPAN_NS
+    };
+    let vz = m.velocity_c.map_or(Vector3::zeros(), |v| v / m.depth_m);
+    let mut start = 0;
+    while start < events.len() {
+        let t_s = events[start].t_ns;
+        // The block ends before the first event later than `t_s + max_span` (the times are
+        // ordered: a binary search) or after `BLOCK` events.
+        let lim = (start + BLOCK).min(events.len());
+        let t_max = t_s.saturating_add(max_span);
+        let end = start + 1 + events[start + 1..lim].partition_point(|e| e.t_ns <= t_max);
+        let evs = &events[start..end];
+        let t_b = t_s + (evs[evs.len() - 1].t_ns - t_s) / 2;
+        let bp = BlockParams::new(&m.omega_c, &vz, ns_to_s(t_b - t_ref));
+        blk.n = evs.len();
+        for (k, e) in evs.iter().enumerate() {
+            // NaN bearings (no unprojection) make the point NaN, which fails the front test.
+            blk.ray[k] = rays[e.y as usize * width + e.x as usize];
+            // |t - t_b| <= MAX_BLOCK_SPAN_NS / 2: fits, and is exact in f32.
+            blk.dt[k] = (e.t_ns - t_b) as i32;
+            blk.pol[k] = polarity_sign(e.polarity);
         }
-        let votes = &mut self.votes;
-        let [w0, w1, w2, w3] = &self.wt;
-        for k in 0..evs.len() {
-            let i = self.idx[k] as usize;
-            votes[i] += w0[k];
-            votes[i + 1] += w1[k];
-            votes[i + w] += w2[k];
-            votes[i + w + 1] += w3[k];
-        }
+        f(&bp, blk);
+        start = end;
     }
+}
+
+/// `+1.0` for ON, `-1.0` for OFF events, by flipping the sign bit of `-1.0` (the compiler
+/// turned the `if` into a branch, mispredicted on half of the random polarities).
+#[inline(always)]
+fn polarity_sign(on: bool) -> f32 {
+    f32::from_bits(0xBF80_0000 ^ ((on as u32) << 31))
 }
 
 /// `v` in `[0, 255]` rounded to the nearest integer (ties to even).
 #[inline(always)]
 fn round_u8(v: f32) -> u8 {
     ((v + MAGIC).to_bits() & 0xFF) as u8
-}
-
-/// Structure-of-arrays scratch of one block of events (see `EventFrameBuilder::warp_blocks`).
-#[derive(Debug, Clone)]
-struct Block {
-    n: usize,
-    /// Bearing `(x/z, y/z)` of the event pixel.
-    rx: [f32; BLOCK],
-    ry: [f32; BLOCK],
-    /// Time from the block's reference time and from `t_ref` (s).
-    d: [f32; BLOCK],
-    tr: [f32; BLOCK],
-    /// Polarity `+-1`.
-    pol: [f32; BLOCK],
-    /// Normalised then (after `Projector::finish`) pixel coordinates, `r^2` of the former.
-    px: [f32; BLOCK],
-    py: [f32; BLOCK],
-    r2: [f32; BLOCK],
-    /// 1 for a valid event, 0 otherwise.
-    ok: [f32; BLOCK],
-}
-
-impl Block {
-    fn new() -> Self {
-        Block {
-            n: 0,
-            rx: [0.0; BLOCK],
-            ry: [0.0; BLOCK],
-            d: [0.0; BLOCK],
-            tr: [0.0; BLOCK],
-            pol: [0.0; BLOCK],
-            px: [0.0; BLOCK],
-            py: [0.0; BLOCK],
-            r2: [0.0; BLOCK],
-            ok: [0.0; BLOCK],
-        }
-    }
-}
-/// Intervals of the equidistant radial table.
-const RADIAL_TABLE: usize = 2048;
-
-/// Fast `f32` projection of a camera-frame point.
-///
-/// - Radial-tangential pinhole: the model polynomial directly.
-/// - Equidistant fisheye: `m = g(s) (x, y) / z` with `s = (x^2 + y^2) / z^2` and
-///   `g(s) = theta_d(atan(sqrt s)) / sqrt s` (`g(0) = 1`), tabulated on `[0, s_tab]` and
-///   interpolated linearly (`g` is smooth in `s`; the error is below `1e-3` px, tested). `s_tab`
-///   covers the image corners; farther points use the exact `f64` projection.
-#[derive(Debug, Clone)]
-enum Projector {
-    Radtan {
-        k: [f32; 8],
-        r2_max: f32,
-    },
-    Equidistant {
-        k: [f32; 4],
-        s_tab: f32,
-        inv_ds: f32,
-        table: Box<[f32; RADIAL_TABLE + 1]>,
-        theta_max: f64,
-        poly: [f64; 4],
-    },
-}
-
-impl Projector {
-    fn new(cam: &AnyCamera) -> Self {
-        match cam {
-            AnyCamera::PinholeRadtan(c) => Projector::Radtan {
-                k: [c.fx, c.fy, c.cx, c.cy, c.k1, c.k2, c.p1, c.p2].map(|v| v as f32),
-                r2_max: c.max_radius2().min(f32::MAX as f64) as f32,
-            },
-            AnyCamera::Equidistant(c) => {
-                // Largest distorted radius inside the image (the corners, one pixel out).
-                let (w, h) = (c.width as f64, c.height as f64);
-                let rho = [(-1.0, -1.0), (w, -1.0), (-1.0, h), (w, h)]
-                    .iter()
-                    .map(|&(u, v)| ((u - c.cx) / c.fx).hypot((v - c.cy) / c.fy))
-                    .fold(0.0f64, f64::max);
-                // theta_d is increasing below max_theta: bisect theta_d(theta) = rho.
-                let (mut lo, mut hi) = (0.0f64, c.max_theta());
-                for _ in 0..60 {
-                    let mid = 0.5 * (lo + hi);
-                    if c.theta_d(mid).0 < rho {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                let theta = hi.min(85f64.to_radians());
-                let s_tab = theta.tan().powi(2);
-                let ds = s_tab / RADIAL_TABLE as f64;
-                let table = Box::new(std::array::from_fn(|i| {
-                    let r = (ds * i as f64).sqrt();
-                    if r < 1e-12 {
-                        1.0
-                    } else {
-                        (c.theta_d(r.atan()).0 / r) as f32
-                    }
-                }));
-                Projector::Equidistant {
-                    k: [c.fx, c.fy, c.cx, c.cy].map(|v| v as f32),
-                    s_tab: s_tab as f32,
-                    inv_ds: (1.0 / ds) as f32,
-                    table,
-                    theta_max: c.max_theta(),
-                    poly: c.k,
-                }
-            }
-        }
-    }
-
-    /// Turn the normalised coordinates of a block into pixels (distortion, intrinsics);
-    /// clears `ok` where the model rejects the point.
-    #[inline(always)]
-    #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
-    fn finish(&self, blk: &mut Block) {
-        match self {
-            Projector::Radtan { k, r2_max } => {
-                let [fx, fy, cx, cy, k1, k2, p1, p2] = *k;
-                for i in 0..BLOCK {
-                    let (mx, my, r2) = (blk.px[i], blk.py[i], blk.r2[i]);
-                    let d = 1.0 + r2 * (k1 + k2 * r2);
-                    let xd = mx * d + 2.0 * p1 * mx * my + p2 * (r2 + 2.0 * mx * mx);
-                    let yd = my * d + p1 * (r2 + 2.0 * my * my) + 2.0 * p2 * mx * my;
-                    blk.px[i] = fx * xd + cx;
-                    blk.py[i] = fy * yd + cy;
-                    blk.ok[i] = if r2 <= *r2_max { blk.ok[i] } else { 0.0 };
-                }
-            }
-            Projector::Equidistant {
-                k,
-                s_tab,
-                inv_ds,
-                table,
-                theta_max,
-                poly,
-            } => {
-                let [fx, fy, cx, cy] = *k;
-                // Table lookup on every lane (vectorisable gather: the index is clamped into
-                // the table), then the exact factor for the rare points beyond the table.
-                let mut g = [0.0f32; BLOCK];
-                let umax = (RADIAL_TABLE - 1) as f32;
-                for i in 0..BLOCK {
-                    // `min` maps NaN to the bound; 0 <= u <= RADIAL_TABLE - 1.
-                    let u = (blk.r2[i] * inv_ds).min(umax).max(0.0);
-                    let j = int_small(floor_small(u)) as usize;
-                    let j = j.min(RADIAL_TABLE - 1);
-                    let t = u - j as f32;
-                    g[i] = table[j] + t * (table[j + 1] - table[j]);
-                }
-                for i in 0..blk.n {
-                    let r2 = blk.r2[i];
-                    if r2 < *s_tab {
-                        continue;
-                    }
-                    // Beyond the table (outside the image unless the lens sees past 85 deg):
-                    // the exact factor, NaN where the model rejects the angle.
-                    let r = (r2 as f64).sqrt();
-                    let th = r.atan();
-                    g[i] = if th < *theta_max {
-                        let t2 = th * th;
-                        let pl =
-                            1.0 + t2 * (poly[0] + t2 * (poly[1] + t2 * (poly[2] + t2 * poly[3])));
-                        (th * pl / r) as f32
-                    } else {
-                        f32::NAN
-                    };
-                }
-                for i in 0..BLOCK {
-                    blk.px[i] = fx * g[i] * blk.px[i] + cx;
-                    blk.py[i] = fy * g[i] * blk.py[i] + cy;
-                }
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -837,6 +598,7 @@ mod tests {
                 let t_ref = span_ns;
                 let fast = b.warp_positions(&ev, t_ref, &m);
                 let (mut worst, mut both) = (0.0f64, 0);
+                let mut errs = Vec::with_capacity(n);
                 for (e, f) in ev.iter().zip(&fast) {
                     let exact = b.warp_exact(e, t_ref, &m);
                     // Inside the voting region both must agree on existence and position.
@@ -848,7 +610,9 @@ mod tests {
                     };
                     match (exact, f) {
                         (Some(x), Some(f)) => {
-                            worst = worst.max((x[0] - f[0] as f64).hypot(x[1] - f[1] as f64));
+                            let e = (x[0] - f[0] as f64).hypot(x[1] - f[1] as f64);
+                            worst = worst.max(e);
+                            errs.push(e);
                             both += 1;
                         }
                         (Some(x), None) => assert!(!inside(x), "fast path lost {e:?}"),
@@ -859,15 +623,84 @@ mod tests {
                     }
                 }
                 assert!(both > n / 4, "{both} events inside");
+                errs.sort_by(f64::total_cmp);
                 eprintln!(
-                    "{:?} omega {omega:?}: worst warp error {worst:.2e} px",
-                    info.model
+                    "{:?} omega {omega:?}: warp error median {:.2e} px, worst {worst:.2e} px",
+                    info.model,
+                    errs[errs.len() / 2]
                 );
                 assert!(
                     worst < 0.01,
                     "{:?} omega {omega:?}: worst {worst} px",
                     info.model
                 );
+            }
+        }
+    }
+
+    /// The AVX2 + FMA warp kernel gives the scalar reference's positions and votes bit for bit
+    /// (both cameras, slow and fast rotation, events off the image and past the fisheye table).
+    #[test]
+    fn warp_kernels_agree() {
+        use ftq_core::camera::reference_event_camera;
+        if !simd_available() {
+            eprintln!("no AVX2 + FMA: only the scalar kernel runs here");
+            return;
+        }
+        for info in [reference_event_camera(), reference_frame_camera()] {
+            let cam = AnyCamera::from_info(&info).unwrap();
+            let (mut a, mut b) = (EventFrameBuilder::new(cam), EventFrameBuilder::new(cam));
+            b.simd = false;
+            a.keep_votes(true);
+            b.keep_votes(true);
+            let mut rng = ftq_core::rng::Rng::new(11);
+            for (omega, vel, span_ns, n) in [
+                (
+                    Vector3::new(0.3, -0.2, 20.0),
+                    Some(Vector3::new(0.5, 0.1, 0.0)),
+                    5_000_000,
+                    15000,
+                ),
+                (Vector3::new(30.0, 40.0, -30.0), None, 20_000_000, 3001),
+                (
+                    Vector3::new(0.0, 0.0, 0.0),
+                    Some(Vector3::new(0.0, 0.0, 2.0)),
+                    1_000_000,
+                    77,
+                ),
+            ] {
+                let m = WindowMotion {
+                    omega_c: omega,
+                    velocity_c: vel,
+                    depth_m: 1.5,
+                };
+                let ev: Vec<Event> = (0..n)
+                    .map(|i| Event {
+                        t_ns: (i as i64 * span_ns) / n as i64,
+                        x: rng.below(info.width as u64) as u16,
+                        y: rng.below(info.height as u64) as u16,
+                        polarity: rng.chance(0.5),
+                    })
+                    .collect();
+                let (pa, pb) = (
+                    a.warp_positions_with(&ev, span_ns, &m, true),
+                    a.warp_positions_with(&ev, span_ns, &m, false),
+                );
+                let bits = |p: &Option<[f32; 2]>| p.map(|q| q.map(f32::to_bits));
+                assert!(pa.iter().zip(&pb).all(|(x, y)| bits(x) == bits(y)));
+                let inside = pa.iter().filter(|p| p.is_some()).count();
+                assert!(inside > n / 4 && inside < n, "{inside} of {n} inside");
+                let (fa, fb) = (
+                    a.build(&ev, span_ns, Some(&m)).unwrap(),
+                    b.build(&ev, span_ns, Some(&m)).unwrap(),
+                );
+                assert!(
+                    a.votes()
+                        .iter()
+                        .zip(b.votes())
+                        .all(|(x, y)| x.to_bits() == y.to_bits())
+                );
+                assert_eq!(fa.image, fb.image);
             }
         }
     }
