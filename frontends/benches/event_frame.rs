@@ -111,3 +111,15 @@ fn warp_positions(b: divan::Bencher, which: &str) {
             .len()
     });
 }
+
+/// No events: the statistics and normalisation passes over the vote buffer alone.
+#[divan::bench(args = CAMERAS)]
+fn empty(b: divan::Bencher, which: &str) {
+    let (mut builder, _) = setup(which, false);
+    b.bench_local(|| {
+        builder
+            .build(divan::black_box(&[]), 5_000_000, None)
+            .unwrap()
+            .events
+    });
+}

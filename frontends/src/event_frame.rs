@@ -344,48 +344,16 @@ impl EventFrameBuilder {
     }
 
     /// Statistics (one pass, `f32` lanes summed into `f64` per block of 256 pixels) and 8-bit
-    /// normalisation; AVX2 build when the CPU has it (identical results).
+    /// normalisation (clearing the votes unless they are kept); AVX2 kernels when the CPU has
+    /// them (identical results).
     fn finish(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
-                return unsafe { self.finish_avx2(t_ns, events) };
-            }
-        }
-        self.finish_impl(t_ns, events)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn finish_avx2(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
-        self.finish_impl(t_ns, events)
-    }
-
-    #[inline(always)]
-    #[allow(clippy::manual_clamp)] // max/min map NaN to 0 (clamp would keep it)
-    #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
-    fn finish_impl(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
         let (s1, s2, n) = vote_stats(&self.votes);
         let total = self.votes.len() as f64;
         let variance = s2 / total - (s1 / total).powi(2);
         let sigma = if n > 0.0 { (s2 / n).sqrt() as f32 } else { 1.0 };
         let k = 127.0 / (3.0 * sigma.max(1e-6));
-        // Round to nearest (ties to even) by the 2^23 trick, vectorisable unlike `as u8`.
-        let px = |v: f32| round_u8((128.0 + v * k).max(0.0).min(255.0));
-        let data: Vec<u8> = if self.keep_votes {
-            self.votes.iter().map(|&v| px(v)).collect()
-        } else {
-            // Normalise and clear in the same pass (the lines are in cache once).
-            self.votes
-                .iter_mut()
-                .map(|v| {
-                    let d = px(*v);
-                    *v = 0.0;
-                    d
-                })
-                .collect()
-        };
+        let mut data = vec![0u8; self.votes.len()];
+        normalise(&mut self.votes, k, !self.keep_votes, &mut data);
         EventFrame {
             t_ns,
             image: GrayImage::new(self.width, self.height, data).expect("sensor size"),
@@ -497,6 +465,36 @@ fn for_each_block(
         f(&bp, blk);
         start = end;
     }
+}
+
+/// `out[i] = round(clamp(128 + k votes[i], 0, 255))` (ties to even), zeroing the votes when
+/// `clear` (the lines are in cache once); AVX2 kernel when the CPU has it (identical bytes).
+fn normalise(votes: &mut [f32], k: f32, clear: bool, out: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked above).
+            return unsafe { avx2::normalise(votes, k, clear, out) };
+        }
+    }
+    normalise_scalar(votes, k, clear, out)
+}
+
+/// The scalar reference of [`normalise`].
+fn normalise_scalar(votes: &mut [f32], k: f32, clear: bool, out: &mut [u8]) {
+    for (v, o) in votes.iter_mut().zip(out.iter_mut()) {
+        *o = normalise_px(*v, k);
+        if clear {
+            *v = 0.0;
+        }
+    }
+}
+
+/// One pixel of [`normalise`]: round to nearest (ties to even) by the `2^23` trick.
+#[inline(always)]
+#[allow(clippy::manual_clamp)] // max/min map NaN to 0 (clamp would keep it)
+fn normalise_px(v: f32, k: f32) -> u8 {
+    round_u8((128.0 + v * k).max(0.0).min(255.0))
 }
 
 /// `+1.0` for ON, `-1.0` for OFF events, by flipping the sign bit of `-1.0` (the compiler
@@ -729,6 +727,40 @@ mod tests {
             );
             let nz = v.iter().filter(|&&x| x != 0.0).count();
             assert_eq!(s.2, nz as f64);
+        }
+    }
+
+    /// The AVX2 normalisation gives the scalar reference's bytes (saturation at both ends,
+    /// ties, lengths with and without a tail) and clears the votes alike.
+    #[test]
+    fn normalise_kernels_agree() {
+        let mut rng = ftq_core::rng::Rng::new(6);
+        for len in [0usize, 7, 32, 33, 89960, 90240] {
+            let v: Vec<f32> = (0..len)
+                .map(|i| match i % 5 {
+                    0 => 0.0,
+                    1 => (rng.uniform() * 40.0 - 20.0) as f32,
+                    2 => 0.5 + (rng.below(7) as f32 - 3.0),
+                    _ => (rng.uniform() * 4.0 - 2.0) as f32,
+                })
+                .collect();
+            for clear in [false, true] {
+                let (mut va, mut vb) = (v.clone(), v.clone());
+                let (mut oa, mut ob) = (vec![0u8; len], vec![0u8; len]);
+                normalise(&mut va, 21.0, clear, &mut oa);
+                normalise_scalar(&mut vb, 21.0, clear, &mut ob);
+                assert_eq!(oa, ob, "len {len}");
+                assert!(va.iter().zip(&vb).all(|(x, y)| x.to_bits() == y.to_bits()));
+                assert_eq!(
+                    va.iter().all(|&x| x == 0.0),
+                    clear || v.iter().all(|&x| x == 0.0)
+                );
+            }
+            // Spot values: 128 + 0.5 k rounds to even.
+            let mut w = vec![0.5f32 / 21.0, -1e9, 1e9, 0.0];
+            let mut o = vec![0u8; 4];
+            normalise_scalar(&mut w, 21.0, false, &mut o);
+            assert_eq!(o, [128, 0, 255, 128]);
         }
     }
 

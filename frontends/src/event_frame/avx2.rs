@@ -292,3 +292,48 @@ pub(super) unsafe fn scatter(lens: &Lens, blk: &Block, votes: &mut [f32]) {
         }
     }
 }
+
+/// [`super::normalise_scalar`] 32 pixels at a time: `128 + v k` (multiply, then add, as the
+/// scalar code), `max(., 0)`, `min(., 255)`, conversion to integer in the default rounding
+/// mode (to nearest, ties to even, as the `2^23` trick), packing to bytes.
+///
+/// # Safety
+/// The CPU must support AVX2 (the caller checks it).
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn normalise(votes: &mut [f32], k: f32, clear: bool, out: &mut [u8]) {
+    let n = votes.len().min(out.len());
+    let (kv, c128, c255, zero) = (
+        _mm256_set1_ps(k),
+        _mm256_set1_ps(128.0),
+        _mm256_set1_ps(255.0),
+        _mm256_setzero_ps(),
+    );
+    // Byte groups of 4 after the packs: (0..4 of q0, q1, q2, q3, 4..8 of q0, q1, q2, q3).
+    let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+    let mut i = 0;
+    while i + 32 <= n {
+        let mut q = [_mm256_setzero_si256(); 4];
+        for (j, qj) in q.iter_mut().enumerate() {
+            // SAFETY: pixels i .. i + 32 are inside both slices (i + 32 <= n).
+            let p = unsafe { votes.as_mut_ptr().add(i + 8 * j) };
+            // SAFETY: as above; unaligned load and store.
+            let v = unsafe { _mm256_loadu_ps(p) };
+            if clear {
+                // SAFETY: as above.
+                unsafe { _mm256_storeu_ps(p, zero) };
+            }
+            let t = _mm256_add_ps(c128, _mm256_mul_ps(v, kv));
+            let t = _mm256_min_ps(_mm256_max_ps(t, zero), c255);
+            *qj = _mm256_cvtps_epi32(t);
+        }
+        let b = _mm256_packus_epi16(
+            _mm256_packs_epi32(q[0], q[1]),
+            _mm256_packs_epi32(q[2], q[3]),
+        );
+        let b = _mm256_permutevar8x32_epi32(b, order);
+        // SAFETY: bytes i .. i + 32 are inside `out`; unaligned store.
+        unsafe { _mm256_storeu_si256(out.as_mut_ptr().add(i) as *mut __m256i, b) };
+        i += 32;
+    }
+    super::normalise_scalar(&mut votes[i..n], k, clear, &mut out[i..n]);
+}
