@@ -19,24 +19,33 @@
 //! RMS of `E` over pixels that received votes. Without compensation every event votes at its
 //! own pixel.
 //!
-//! Speed (the events are processed in time-ordered blocks of at most 256, structure of arrays,
-//! with an AVX2 build of the block loops when the CPU has it):
+//! Speed (the events are processed in time-ordered blocks of at most 256, structure of arrays;
+//! module `warp` has the math and the scalar reference, module `avx2` the kernels used when the
+//! CPU has AVX2 + FMA, bit-identical to the reference):
 //! - bearings come from a per-pixel table (`(x/z, y/z)` of `pi^-1`; unprojection is iterative);
-//! - per block one rotation `R_b = Exp(omega (t_b - t_ref))` at the block's middle time; an
-//!   event at `t = t_b + d` uses `R_b (I + d [omega]x + d^2 [omega]x^2 / 2)`, and blocks are cut
-//!   so that `|omega d| <= 5e-3`, which bounds the truncation by `(5e-3)^3 / 6 = 2e-8` rad;
+//! - the plane at depth `Z` makes the warp a homography of the bearing,
+//!   `X' ~ H(t) b`, `H(t) = R(t) + (v / Z) (t - t_ref) e3^T`; per block one exact
+//!   `R_b = Exp(omega (t_b - t_ref))` at the block's middle time `t_b`, and an event at
+//!   `t = t_b + d` (integer ns) uses the first-order `H0 + d H1` (`H1 = R_b [omega]x + (v/Z) e3^T`):
+//!   8 fused multiply-adds per event instead of a rotation per event;
+//! - **approximation and its bound**: the translation part is exact; the rotation drops
+//!   `R_b (Exp(omega d) - I - d [omega]x)`, at most `theta^2 / 2` for `theta = |omega d|`, and
+//!   blocks are cut so that `theta <= 2e-3` rad: at most `2e-6` rad, below `1e-3` px for the
+//!   cameras here (the image moves by at most `f (1 + |m|^2)` px per rad). With the `f32`
+//!   arithmetic the fast warp agrees with the `f64` reference ([`EventFrameBuilder::warp_exact`],
+//!   per-event `Exp`) to a median of `5e-5` px and at most `4e-4` px on the benchmark's events,
+//!   the unit tests' (20 and 60 rad/s) and the real `ecd_slider_depth` events (tests
+//!   `fast_warp_matches_exact_warp`, `warp_error_on_bench_and_real_events`, bound `0.01` px);
 //! - projection is analytic in `f32` (radtan polynomial; for the equidistant fisheye the radial
-//!   factor `theta_d(atan r) / r` is tabulated in `r^2` and interpolated linearly), see
-//!   `Projector`;
-//! - bilinear votes into an `f32` buffer; the statistics take one pass over it (in `f32`
-//!   lanes, summed in `f64` per 256 pixels; a hand-written AVX2 kernel, module `avx2`, since
-//!   the compiler kept that loop scalar), then one pass normalises.
-//!
-//! The fast warp agrees with the `f64` reference to about `1e-4` px (test
-//! `fast_warp_matches_exact_warp`, bound `0.01` px, at 20 and 60 rad/s).
+//!   factor `theta_d(atan r) / r` is tabulated in `r^2` and interpolated linearly, two gathers);
+//! - bilinear votes into an `f32` buffer, the two pixels of each footprint row added as one
+//!   64-bit pair; the statistics take one pass over it (in `f32` lanes, summed in `f64` per 256
+//!   pixels), then one pass normalises to bytes and clears the buffer (both AVX2 kernels);
+//! - polarities become `+-1` by a sign-bit flip: the compiler had made the `if` a branch,
+//!   mispredicted on half of the events.
 //!
 //! [`EventFrameBuilder::warp_exact`] is the `f64` reference warp of one event (per-event `Exp`,
-//! iterative unprojection, exact projection); a test bounds the fast path against it.
+//! iterative unprojection, exact projection).
 //!
 //! The *sharpness* of a frame is the variance of `E` over the image ([`EventFrame::variance`]),
 //! the objective of contrast maximisation (Gallego et al. 2018): motion blur spreads votes and
@@ -633,6 +642,122 @@ mod tests {
                     info.model
                 );
             }
+        }
+    }
+
+    /// `(median, max)` distance (px) between the fast and the `f64` reference warp over the
+    /// events both place inside the image (at least a quarter of them).
+    fn warp_error(
+        b: &EventFrameBuilder,
+        ev: &[Event],
+        t_ref: Nanos,
+        m: &WindowMotion,
+    ) -> (f64, f64) {
+        let fast = b.warp_positions(ev, t_ref, m);
+        let mut errs: Vec<f64> = ev
+            .iter()
+            .zip(&fast)
+            .filter_map(|(e, f)| {
+                let x = b.warp_exact(e, t_ref, m)?;
+                let f = (*f)?;
+                Some((x[0] - f[0] as f64).hypot(x[1] - f[1] as f64))
+            })
+            .collect();
+        assert!(
+            errs.len() > ev.len() / 4,
+            "{} of {} inside",
+            errs.len(),
+            ev.len()
+        );
+        errs.sort_by(f64::total_cmp);
+        (errs[errs.len() / 2], errs[errs.len() - 1])
+    }
+
+    /// The warp error on the benchmark's events (15000 uniformly random events over 5 ms at
+    /// 20 rad/s, `benches/event_frame.rs`) and on the real `ecd_slider_depth` events (the
+    /// DAVIS240 calibration, the slider's translation as in `tests/real_data.rs`, and the same
+    /// with a 20 rad/s rotation added).
+    #[test]
+    fn warp_error_on_bench_and_real_events() {
+        use ftq_core::camera::reference_event_camera;
+        use ftq_core::msg::CameraModel;
+        let bench_motion = WindowMotion {
+            omega_c: Vector3::new(0.3, -0.2, 20.0),
+            velocity_c: Some(Vector3::new(0.5, 0.1, 0.0)),
+            depth_m: 1.5,
+        };
+        for info in [reference_event_camera(), reference_frame_camera()] {
+            let b = EventFrameBuilder::new(AnyCamera::from_info(&info).unwrap());
+            let mut rng = ftq_core::rng::Rng::new(1);
+            let n = 15000;
+            let ev: Vec<Event> = (0..n)
+                .map(|i| Event {
+                    t_ns: (i as i64 * 5_000_000) / n as i64,
+                    x: rng.below(info.width as u64) as u16,
+                    y: rng.below(info.height as u64) as u16,
+                    polarity: rng.chance(0.5),
+                })
+                .collect();
+            let (med, max) = warp_error(&b, &ev, 5_000_000, &bench_motion);
+            eprintln!(
+                "bench events, {:?}: median {med:.2e} px, max {max:.2e} px",
+                info.model
+            );
+            assert!(max < 0.01);
+        }
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../shared/data/ecd_slider_depth/events_chunk_first50k.txt"
+        ))
+        .unwrap();
+        let ev: Vec<Event> = text
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| {
+                let f: Vec<&str> = l.split_whitespace().collect();
+                Event {
+                    t_ns: (f[0].parse::<f64>().unwrap() * 1e9).round() as i64,
+                    x: f[1].parse().unwrap(),
+                    y: f[2].parse().unwrap(),
+                    polarity: f[3] == "1",
+                }
+            })
+            .collect();
+        let cam = AnyCamera::from_model(
+            240,
+            180,
+            &CameraModel::PinholeRadtan {
+                fx: 335.419462958,
+                fy: 335.352935612,
+                cx: 129.924663379,
+                cy: 99.1864303447,
+                k1: -0.138592767408,
+                k2: 0.0933736664192,
+                p1: -0.000335586987532,
+                p2: 0.000173720158228,
+            },
+        )
+        .unwrap();
+        let b = EventFrameBuilder::new(cam);
+        let slider = WindowMotion {
+            omega_c: Vector3::zeros(),
+            velocity_c: Some(Vector3::new(0.317, 0.0, 0.0)),
+            depth_m: 1.0,
+        };
+        let spinning = WindowMotion {
+            omega_c: Vector3::new(0.5, -1.0, 20.0),
+            ..slider
+        };
+        for (name, m) in [("slider", slider), ("slider + 20 rad/s", spinning)] {
+            let (mut med, mut max) = (0.0f64, 0.0f64);
+            for end in (15000..=50000).step_by(5000) {
+                let win = &ev[end - 15000..end];
+                let (a, b) = warp_error(&b, win, win[win.len() - 1].t_ns, &m);
+                med = med.max(a);
+                max = max.max(b);
+            }
+            eprintln!("ecd_slider_depth, {name}: median <= {med:.2e} px, max {max:.2e} px");
+            assert!(max < 0.01);
         }
     }
 
