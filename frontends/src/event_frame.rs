@@ -19,7 +19,7 @@
 //! RMS of `E` over pixels that received votes. Without compensation every event votes at its
 //! own pixel.
 //!
-//! Speed (the events are processed in time-ordered blocks of at most 256, structure of arrays;
+//! Speed (the events are processed in time-ordered blocks of at most 512, structure of arrays;
 //! module `warp` has the math and the scalar reference, module `avx2` the kernels used when the
 //! CPU has AVX2 + FMA, bit-identical to the reference):
 //! - bearings come from a per-pixel table (`(x/z, y/z)` of `pi^-1`; unprojection is iterative);
@@ -464,12 +464,13 @@ fn for_each_block(
         let t_b = t_s + (evs[evs.len() - 1].t_ns - t_s) / 2;
         let bp = BlockParams::new(&m.omega_c, &vz, ns_to_s(t_b - t_ref));
         blk.n = evs.len();
-        for (k, e) in evs.iter().enumerate() {
+        let lanes = blk.ray.iter_mut().zip(&mut blk.dt).zip(&mut blk.pol);
+        for (e, ((ray, dt), pol)) in evs.iter().zip(lanes) {
             // NaN bearings (no unprojection) make the point NaN, which fails the front test.
-            blk.ray[k] = rays[e.y as usize * width + e.x as usize];
+            *ray = rays[e.y as usize * width + e.x as usize];
             // |t - t_b| <= MAX_BLOCK_SPAN_NS / 2: fits, and is exact in f32.
-            blk.dt[k] = (e.t_ns - t_b) as i32;
-            blk.pol[k] = polarity_sign(e.polarity);
+            *dt = (e.t_ns - t_b) as i32;
+            *pol = polarity_sign(e.polarity);
         }
         f(&bp, blk);
         start = end;

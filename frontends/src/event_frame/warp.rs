@@ -59,7 +59,7 @@ use ftq_core::so3;
 use nalgebra::{Matrix3, Vector3};
 
 /// Events per block.
-pub(super) const BLOCK: usize = 256;
+pub(super) const BLOCK: usize = 512;
 /// Largest rotation (rad) between an event and its block's middle time.
 pub(super) const BLOCK_HALF_ANGLE: f64 = 2e-3;
 /// Longest block (ns): offsets from the middle stay below `2^23` ns, exact in `f32`.
