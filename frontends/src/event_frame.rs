@@ -27,11 +27,12 @@
 //!   `X' ~ H(t) b`, `H(t) = R(t) + (v / Z) (t - t_ref) e3^T`; per block one exact
 //!   `R_b = Exp(omega (t_b - t_ref))` at the block's middle time `t_b`, and an event at
 //!   `t = t_b + d` (integer ns) uses the first-order `H0 + d H1` (`H1 = R_b [omega]x + (v/Z) e3^T`):
-//!   8 fused multiply-adds per event instead of a rotation per event;
+//!   15 fused multiply-adds per event (the former second-order expansion took 27 multiply-adds
+//!   and two `f64` time conversions);
 //! - **approximation and its bound**: the translation part is exact; the rotation drops
 //!   `R_b (Exp(omega d) - I - d [omega]x)`, at most `theta^2 / 2` for `theta = |omega d|`, and
-//!   blocks are cut so that `theta <= 2e-3` rad: at most `2e-6` rad, below `1e-3` px for the
-//!   cameras here (the image moves by at most `f (1 + |m|^2)` px per rad). With the `f32`
+//!   blocks are cut so that `theta <= 2e-3` rad: at most `2e-6` rad, at most `1.4e-3` px for
+//!   the cameras here (see module `warp`). With the `f32`
 //!   arithmetic the fast warp agrees with the `f64` reference ([`EventFrameBuilder::warp_exact`],
 //!   per-event `Exp`) to a median of `5e-5` px and at most `4e-4` px on the benchmark's events,
 //!   the unit tests' (20 and 60 rad/s) and the real `ecd_slider_depth` events (tests

@@ -22,9 +22,11 @@
 //! with `R_b = Exp(omega (t_b - t_ref))` exact (`f64`) per block. The translation part is exact
 //! (linear in `t`); the rotation part drops `R_b (Exp(omega d) - I - d [omega]x)`, whose norm is
 //! at most `theta^2 / 2` for `theta = |omega d|` (the series' remaining terms). Blocks are cut so
-//! that `theta <=` [`BLOCK_HALF_ANGLE`] `= 2e-3` rad: the dropped rotation is at most `2e-6` rad,
-//! `4e-4` px at the reference cameras' focal lengths (`f <= 241` px) even at the image corners
-//! (where a small rotation moves the image by up to `f (1 + |m|^2)` per rad, `|m|^2 <= 1.3`).
+//! that `theta <=` [`BLOCK_HALF_ANGLE`] `= 2e-3` rad: the dropped rotation is at most `2e-6` rad.
+//! A small rotation moves a pinhole image point by at most `f (1 + |m|^2)` px per rad (`m` the
+//! normalised point), an equidistant one by at most `f theta / sin theta` (`theta` the incidence
+//! angle): for the reference radtan camera (`f = 241`, `|m|^2 <= 1.8` in the corners) at most
+//! `1.4e-3` px, for the fisheye (`f = 180`, `theta <= 69` deg) at most `5e-4` px.
 //! `d` is the integer nanosecond offset (exact in `f32`: blocks span less than `2^24` ns) and
 //! `H1` is per nanosecond.
 //!
