@@ -479,12 +479,13 @@ fn for_each_block(
 }
 
 /// `out[i] = round(clamp(128 + k votes[i], 0, 255))` (ties to even), zeroing the votes when
-/// `clear` (the lines are in cache once); AVX2 kernel when the CPU has it (identical bytes).
+/// `clear` (the lines are in cache once); AVX2 + FMA kernel when the CPU has it (identical
+/// bytes).
 fn normalise(votes: &mut [f32], k: f32, clear: bool, out: &mut [u8]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked above).
+        if simd_available() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked above).
             return unsafe { avx2::normalise(votes, k, clear, out) };
         }
     }
@@ -501,11 +502,12 @@ fn normalise_scalar(votes: &mut [f32], k: f32, clear: bool, out: &mut [u8]) {
     }
 }
 
-/// One pixel of [`normalise`]: round to nearest (ties to even) by the `2^23` trick.
+/// One pixel of [`normalise`]: `v k + 128` fused, `min(., 255)` then `max(., 0)` (NaN: 255, as
+/// the kernel), round to nearest (ties to even) by the `2^23` trick.
 #[inline(always)]
-#[allow(clippy::manual_clamp)] // max/min map NaN to 0 (clamp would keep it)
+#[allow(clippy::manual_clamp)] // min/max map NaN to 255 as the kernel (clamp would keep it)
 fn normalise_px(v: f32, k: f32) -> u8 {
-    round_u8((128.0 + v * k).max(0.0).min(255.0))
+    round_u8(v.mul_add(k, 128.0).min(255.0).max(0.0))
 }
 
 /// `+1.0` for ON, `-1.0` for OFF events, by flipping the sign bit of `-1.0` (the compiler

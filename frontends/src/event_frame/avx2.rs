@@ -293,13 +293,14 @@ pub(super) unsafe fn scatter(lens: &Lens, blk: &Block, votes: &mut [f32]) {
     }
 }
 
-/// [`super::normalise_scalar`] 32 pixels at a time: `128 + v k` (multiply, then add, as the
-/// scalar code), `max(., 0)`, `min(., 255)`, conversion to integer in the default rounding
-/// mode (to nearest, ties to even, as the `2^23` trick), packing to bytes.
+/// [`super::normalise_scalar`] 32 pixels at a time: `v k + 128` (fused, as the scalar code),
+/// `min(., 255)`, conversion to integer in the default rounding mode (to nearest, ties to even,
+/// as the `2^23` trick) and packing to bytes, whose saturation does the scalar `max(., 0)`
+/// (negative integers, and the out-of-range indefinite integer, become 0).
 ///
 /// # Safety
-/// The CPU must support AVX2 (the caller checks it).
-#[target_feature(enable = "avx2")]
+/// The CPU must support AVX2 and FMA (the caller checks it).
+#[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn normalise(votes: &mut [f32], k: f32, clear: bool, out: &mut [u8]) {
     let n = votes.len().min(out.len());
     let (kv, c128, c255, zero) = (
@@ -322,8 +323,7 @@ pub(super) unsafe fn normalise(votes: &mut [f32], k: f32, clear: bool, out: &mut
                 // SAFETY: as above.
                 unsafe { _mm256_storeu_ps(p, zero) };
             }
-            let t = _mm256_add_ps(c128, _mm256_mul_ps(v, kv));
-            let t = _mm256_min_ps(_mm256_max_ps(t, zero), c255);
+            let t = _mm256_min_ps(_mm256_fmadd_ps(v, kv, c128), c255);
             *qj = _mm256_cvtps_epi32(t);
         }
         let b = _mm256_packus_epi16(
