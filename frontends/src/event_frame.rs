@@ -340,10 +340,7 @@ impl EventFrameBuilder {
                     // SAFETY: `simd` is only set when the CPU has AVX2 and FMA; the footprint
                     // indices are clamped to `lens.max_idx`, so the four pixels of each lie in
                     // the `w x h` vote buffer.
-                    unsafe {
-                        avx2::footprints(lens, bp, blk);
-                        avx2::scatter(lens, blk, votes);
-                    }
+                    unsafe { avx2::footprints_and_votes(lens, bp, blk, votes) };
                     return;
                 }
                 let _ = simd;

@@ -45,16 +45,50 @@ pub(super) unsafe fn vote_stats(votes: &[f32]) -> (f64, f64, f64) {
     (s1, s2, n)
 }
 
-/// [`super::warp::footprints_scalar`] eight events at a time (AVX2 + FMA; the same bits).
+/// [`super::warp::footprints_scalar`] and [`super::warp::scatter_scalar`] in one loop, 16
+/// events at a time (AVX2 + FMA; the same bits): the warp of two chunks of 8 (two independent
+/// dependency chains the core can overlap) and the votes of the 16 events before them (loads
+/// and stores beside the arithmetic), in event order.
 ///
 /// # Safety
-/// The CPU must support AVX2 and FMA (the caller checks it).
+/// The CPU must support AVX2 and FMA (the caller checks it); `votes` must hold the
+/// `lens.width x h` image, `h >= 2` (the clamped footprint indices then stay inside it).
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn footprints(lens: &Lens, bp: &BlockParams, blk: &mut Block) {
+pub(super) unsafe fn footprints_and_votes(
+    lens: &Lens,
+    bp: &BlockParams,
+    blk: &mut Block,
+    votes: &mut [f32],
+) {
+    let n = blk.n;
     let mut k = 0;
-    while k < blk.n {
-        // SAFETY: `k + 8 <= BLOCK` (BLOCK is a multiple of 8); AVX2 + FMA by the caller.
-        let (u, v, ok) = unsafe { warp8(lens, bp, blk, k) };
+    while k < n {
+        // SAFETY: `k + 16 <= BLOCK` (BLOCK is a multiple of 16); AVX2 + FMA and `votes` by the
+        // caller; the events `k - 16 .. k` have their footprints.
+        unsafe {
+            let a = warp8(lens, bp, blk, k);
+            let b = warp8(lens, bp, blk, k + 8);
+            footprint8(lens, blk, k, a);
+            footprint8(lens, blk, k + 8, b);
+            if k >= 16 {
+                scatter_range(lens, blk, votes, k - 16, k);
+            }
+        }
+        k += 16;
+    }
+    let done = k.saturating_sub(16);
+    // SAFETY: as above; the events `done .. n` have their footprints.
+    unsafe { scatter_range(lens, blk, votes, done, n) };
+}
+
+/// The footprints of lanes `k .. k + 8` from their warped pixels.
+///
+/// # Safety
+/// `k + 8 <= BLOCK`; the CPU must support AVX2 and FMA (inlined into AVX2 + FMA callers).
+#[inline(always)]
+unsafe fn footprint8(lens: &Lens, blk: &mut Block, k: usize, (u, v, ok): (__m256, __m256, __m256)) {
+    // SAFETY: by the caller.
+    unsafe {
         let x = _mm256_and_ps(ok, u);
         let y = _mm256_and_ps(ok, v);
         let fx = _mm256_floor_ps(x);
@@ -69,8 +103,7 @@ pub(super) unsafe fn footprints(lens: &Lens, bp: &BlockParams, blk: &mut Block) 
             _mm256_cvttps_epi32(fx),
         );
         let idx = _mm256_min_epu32(idx, _mm256_set1_epi32(lens.max_idx as i32));
-        // SAFETY: lanes `k .. k + 8` are inside the arrays.
-        let pol = unsafe { _mm256_loadu_ps(blk.pol.as_ptr().add(k)) };
+        let pol = _mm256_loadu_ps(blk.pol.as_ptr().add(k));
         let p = _mm256_and_ps(ok, pol);
         let pa = _mm256_mul_ps(p, a);
         let pb = _mm256_sub_ps(p, pa);
@@ -78,13 +111,9 @@ pub(super) unsafe fn footprints(lens: &Lens, bp: &BlockParams, blk: &mut Block) 
         let w1 = _mm256_fnmadd_ps(pa, b, pa);
         let w2 = _mm256_mul_ps(pb, b);
         let w3 = _mm256_mul_ps(pa, b);
-        // SAFETY: lanes `k .. k + 8` are inside the arrays (8 pairs = 16 `f32`).
-        unsafe {
-            _mm256_storeu_si256(blk.idx.as_mut_ptr().add(k) as *mut __m256i, idx);
-            store_pairs(blk.w01.as_mut_ptr().add(k) as *mut f32, w0, w1);
-            store_pairs(blk.w23.as_mut_ptr().add(k) as *mut f32, w2, w3);
-        }
-        k += 8;
+        _mm256_storeu_si256(blk.idx.as_mut_ptr().add(k) as *mut __m256i, idx);
+        store_pairs(blk.w01.as_mut_ptr().add(k) as *mut f32, w0, w1);
+        store_pairs(blk.w23.as_mut_ptr().add(k) as *mut f32, w2, w3);
     }
 }
 
@@ -264,18 +293,20 @@ unsafe fn warp8(lens: &Lens, bp: &BlockParams, blk: &Block, k: usize) -> (__m256
     }
 }
 
-/// [`super::warp::scatter_scalar`] with the two horizontal neighbours of a footprint row added
-/// as one 64-bit pair (the same additions per pixel, in the same order).
+/// Votes of the events `from .. to` of the block ([`super::warp::scatter_scalar`]), the two
+/// horizontal neighbours of a footprint row added as one 64-bit pair (the same additions per
+/// pixel, in the same order).
 ///
 /// # Safety
-/// The CPU must support AVX2; every `blk.idx[k]` (`k < blk.n`) must satisfy
+/// The CPU must support AVX2; `to <= blk.n`; every `blk.idx[k]` (`from <= k < to`) must satisfy
 /// `idx + lens.width + 1 < votes.len()` (true for indices clamped to `lens.max_idx` when
 /// `votes` holds the `w x h` image).
+#[inline]
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn scatter(lens: &Lens, blk: &Block, votes: &mut [f32]) {
+unsafe fn scatter_range(lens: &Lens, blk: &Block, votes: &mut [f32], from: usize, to: usize) {
     let w = lens.width as usize;
     let base = votes.as_mut_ptr();
-    for k in 0..blk.n {
+    for k in from..to {
         let i = blk.idx[k] as usize;
         debug_assert!(i + w + 1 < votes.len());
         // SAFETY: pixels i, i + 1, i + w, i + w + 1 are inside `votes` (by the caller); the
