@@ -6,7 +6,12 @@
 //!   (bearings and votes hot in cache), the same-run baseline that shows how much of
 //!   `compensated` is memory traffic;
 //! - `plain`: no compensation (each event votes at its own pixel), the baseline of the warp;
-//! - `warp_positions`: the warp alone (no voting, no normalisation).
+//! - `warp_positions`: the warp alone (no voting, no normalisation; collects a `Vec`);
+//! - `empty`: no events: the statistics and normalisation passes over the vote buffer alone.
+//!
+//! 2026-12-14, 2 loaded cores (load 5-8), fastest of 100: compensated radtan 195 us, fisheye
+//! 221 us (before the homography warp, same run of `benches/frontends.rs`: 304 / 324 us); plain
+//! 82 us (114 us).
 
 use ftq_core::camera::{AnyCamera, reference_event_camera, reference_frame_camera};
 use ftq_core::msg::CameraInfo;
@@ -112,7 +117,6 @@ fn warp_positions(b: divan::Bencher, which: &str) {
     });
 }
 
-/// No events: the statistics and normalisation passes over the vote buffer alone.
 #[divan::bench(args = CAMERAS)]
 fn empty(b: divan::Bencher, which: &str) {
     let (mut builder, _) = setup(which, false);
