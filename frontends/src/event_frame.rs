@@ -196,14 +196,17 @@ impl EventFrameBuilder {
         motion: Option<&WindowMotion>,
     ) -> Result<EventFrame, FrontendError> {
         let (w, h) = (self.width, self.height);
-        // One branch-free pass; the error search only runs when something is wrong.
-        let mut bad = false;
+        // One branch-free pass (largest coordinates, order); the error search only runs when
+        // something is wrong.
+        let (mut x_max, mut y_max, mut ordered) = (0u16, 0u16, true);
         let mut prev = events.first().map_or(0, |e| e.t_ns);
         for e in events {
-            bad |= (e.x as usize >= w) | (e.y as usize >= h) | (e.t_ns < prev);
+            x_max = x_max.max(e.x);
+            y_max = y_max.max(e.y);
+            ordered &= e.t_ns >= prev;
             prev = e.t_ns;
         }
-        if bad {
+        if x_max as usize >= w || y_max as usize >= h || !ordered {
             if let Some(e) = events
                 .iter()
                 .find(|e| e.x as usize >= w || e.y as usize >= h)
