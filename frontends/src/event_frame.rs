@@ -19,24 +19,34 @@
 //! RMS of `E` over pixels that received votes. Without compensation every event votes at its
 //! own pixel.
 //!
-//! Speed (the events are processed in time-ordered blocks of at most 256, structure of arrays,
-//! with an AVX2 build of the block loops when the CPU has it):
+//! Speed (the events are processed in time-ordered blocks of at most 512, structure of arrays;
+//! module `warp` has the math and the scalar reference, module `avx2` the kernels used when the
+//! CPU has AVX2 + FMA, bit-identical to the reference):
 //! - bearings come from a per-pixel table (`(x/z, y/z)` of `pi^-1`; unprojection is iterative);
-//! - per block one rotation `R_b = Exp(omega (t_b - t_ref))` at the block's middle time; an
-//!   event at `t = t_b + d` uses `R_b (I + d [omega]x + d^2 [omega]x^2 / 2)`, and blocks are cut
-//!   so that `|omega d| <= 5e-3`, which bounds the truncation by `(5e-3)^3 / 6 = 2e-8` rad;
+//! - the plane at depth `Z` makes the warp a homography of the bearing,
+//!   `X' ~ H(t) b`, `H(t) = R(t) + (v / Z) (t - t_ref) e3^T`; per block one exact
+//!   `R_b = Exp(omega (t_b - t_ref))` at the block's middle time `t_b`, and an event at
+//!   `t = t_b + d` (integer ns) uses the first-order `H0 + d H1` (`H1 = R_b [omega]x + (v/Z) e3^T`):
+//!   15 fused multiply-adds per event (the former second-order expansion took 27 multiply-adds
+//!   and two `f64` time conversions);
+//! - **approximation and its bound**: the translation part is exact; the rotation drops
+//!   `R_b (Exp(omega d) - I - d [omega]x)`, at most `theta^2 / 2` for `theta = |omega d|`, and
+//!   blocks are cut so that `theta <= 2e-3` rad: at most `2e-6` rad, at most `1.4e-3` px for
+//!   the cameras here (see module `warp`). With the `f32`
+//!   arithmetic the fast warp agrees with the `f64` reference ([`EventFrameBuilder::warp_exact`],
+//!   per-event `Exp`) to a median of `5e-5` px and at most `4e-4` px on the benchmark's events,
+//!   the unit tests' (20 and 60 rad/s) and the real `ecd_slider_depth` events (tests
+//!   `fast_warp_matches_exact_warp`, `warp_error_on_bench_and_real_events`, bound `0.01` px);
 //! - projection is analytic in `f32` (radtan polynomial; for the equidistant fisheye the radial
-//!   factor `theta_d(atan r) / r` is tabulated in `r^2` and interpolated linearly), see
-//!   `Projector`;
-//! - bilinear votes into an `f32` buffer; the statistics take one pass over it (in `f32`
-//!   lanes, summed in `f64` per 256 pixels; a hand-written AVX2 kernel, module `avx2`, since
-//!   the compiler kept that loop scalar), then one pass normalises.
-//!
-//! The fast warp agrees with the `f64` reference to about `1e-4` px (test
-//! `fast_warp_matches_exact_warp`, bound `0.01` px, at 20 and 60 rad/s).
+//!   factor `theta_d(atan r) / r` is tabulated in `r^2` and interpolated linearly, two gathers);
+//! - bilinear votes into an `f32` buffer, the two pixels of each footprint row added as one
+//!   64-bit pair; the statistics take one pass over it (in `f32` lanes, summed in `f64` per 256
+//!   pixels), then one pass normalises to bytes and clears the buffer (both AVX2 kernels);
+//! - polarities become `+-1` by a sign-bit flip: the compiler had made the `if` a branch,
+//!   mispredicted on half of the events.
 //!
 //! [`EventFrameBuilder::warp_exact`] is the `f64` reference warp of one event (per-event `Exp`,
-//! iterative unprojection, exact projection); a test bounds the fast path against it.
+//! iterative unprojection, exact projection).
 //!
 //! The *sharpness* of a frame is the variance of `E` over the image ([`EventFrame::variance`]),
 //! the objective of contrast maximisation (Gallego et al. 2018): motion blur spreads votes and
@@ -52,6 +62,21 @@ use nalgebra::{Vector2, Vector3};
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+mod warp;
+
+use warp::{BLOCK, Block, BlockParams, Lens};
+
+/// The CPU runs the AVX2 + FMA kernels.
+fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
 
 /// Camera motion over an event window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,7 +127,12 @@ pub struct EventFrameBuilder {
     height: usize,
     /// Unit bearing per pixel divided by its z (`(x/z, y/z)`), NaN where unprojection fails.
     rays: Vec<[f32; 2]>,
-    proj: Projector,
+    /// Image bounds and the fast projection.
+    lens: Lens,
+    /// Scratch of one block of events.
+    blk: Box<Block>,
+    /// Use the AVX2 + FMA kernels (the CPU has them).
+    simd: bool,
     /// Vote buffer: all zero between builds unless `keep_votes` (the normalisation pass clears
     /// it while it reads it).
     votes: Vec<f32>,
@@ -130,7 +160,9 @@ impl EventFrameBuilder {
             width: w,
             height: h,
             rays,
-            proj: Projector::new(&cam),
+            lens: Lens::new(&cam, w, h),
+            blk: Block::new(),
+            simd: simd_available(),
             votes: vec![0.0; w * h],
             keep_votes: false,
             dirty: false,
@@ -164,14 +196,17 @@ impl EventFrameBuilder {
         motion: Option<&WindowMotion>,
     ) -> Result<EventFrame, FrontendError> {
         let (w, h) = (self.width, self.height);
-        // One branch-free pass; the error search only runs when something is wrong.
-        let mut bad = false;
+        // One branch-free pass (largest coordinates, order); the error search only runs when
+        // something is wrong.
+        let (mut x_max, mut y_max, mut ordered) = (0u16, 0u16, true);
         let mut prev = events.first().map_or(0, |e| e.t_ns);
         for e in events {
-            bad |= (e.x as usize >= w) | (e.y as usize >= h) | (e.t_ns < prev);
+            x_max = x_max.max(e.x);
+            y_max = y_max.max(e.y);
+            ordered &= e.t_ns >= prev;
             prev = e.t_ns;
         }
-        if bad {
+        if x_max as usize >= w || y_max as usize >= h || !ordered {
             if let Some(e) = events
                 .iter()
                 .find(|e| e.x as usize >= w || e.y as usize >= h)
@@ -206,122 +241,18 @@ impl EventFrameBuilder {
         }
         self.dirty = true;
         match motion {
-            Some(m) if !events.is_empty() => self.vote_warped(events, t_ref, m),
+            // No event can land inside a sensor narrower than 2 pixels (bilinear region empty).
+            Some(m) if !events.is_empty() && w >= 2 && h >= 2 => self.vote_warped(events, t_ref, m),
+            Some(_) => {}
             _ => {
                 for e in events {
-                    self.votes[e.y as usize * w + e.x as usize] +=
-                        if e.polarity { 1.0 } else { -1.0 };
+                    self.votes[e.y as usize * w + e.x as usize] += polarity_sign(e.polarity);
                 }
             }
         }
         let frame = self.finish(t_ref, events.len());
         self.dirty = self.keep_votes;
         Ok(frame)
-    }
-
-    /// Warp every event to `t_ref` with the fast path, one block of at most [`BLOCK`] events at a
-    /// time; `sink` gets each block with its warped pixels (`Block::px`, `Block::py`, valid where
-    /// `Block::ok != 0`).
-    #[inline(always)]
-    #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
-    fn warp_blocks(
-        &self,
-        events: &[Event],
-        t_ref: Nanos,
-        m: &WindowMotion,
-        sink: &mut impl BlockSink,
-    ) {
-        let w = self.width;
-        let (wl, hl) = ((self.width - 1) as f32, (self.height - 1) as f32);
-        let z = m.depth_m;
-        let wn = m.omega_c.norm();
-        // Longest block (ns): the camera turns by at most 2 BLOCK_HALF_ANGLE within a block.
-        let max_span = if wn > 0.0 {
-            (2.0 * BLOCK_HALF_ANGLE / wn * 1e9).min(1e15) as i64
-        } else {
-            i64::MAX
-        };
-        let vel = m
-            .velocity_c
-            .map_or([0.0f32; 3], |v| [v.x as f32, v.y as f32, v.z as f32]);
-        let what = so3::hat(&m.omega_c);
-        let w2 = what * what * 0.5;
-        let mut blk = Block::new();
-        let mut start = 0;
-        while start < events.len() {
-            let t_s = events[start].t_ns;
-            // The block ends before the first event later than `t_s + max_span` (the times are
-            // ordered: a binary search) or after `BLOCK` events.
-            let lim = (start + BLOCK).min(events.len());
-            let t_max = t_s.saturating_add(max_span);
-            let end = start + 1 + events[start + 1..lim].partition_point(|e| e.t_ns <= t_max);
-            let evs = &events[start..end];
-            let t_b = t_s + (evs[evs.len() - 1].t_ns - t_s) / 2;
-            // R(t) = R_b Exp(omega d) ~ R_b (I + d W + d^2 W^2 / 2), d = t - t_b, |omega d| <= 5e-3;
-            // the depth z folds into the matrices (X = z (rx, ry, 1)).
-            let rb = so3::exp(&(m.omega_c * ns_to_s(t_b - t_ref)));
-            let (p0, p1, p2) = (rb * z, rb * what * z, rb * w2 * z);
-            let mat = |q: &nalgebra::Matrix3<f64>| -> [f32; 9] {
-                std::array::from_fn(|i| q[(i / 3, i % 3)] as f32)
-            };
-            let (p0, p1, p2) = (mat(&p0), mat(&p1), mat(&p2));
-            blk.n = evs.len();
-            for (k, e) in evs.iter().enumerate() {
-                // NaN bearings (no unprojection) make the point NaN, which fails `front` below.
-                let ray = self.rays[e.y as usize * w + e.x as usize];
-                blk.rx[k] = ray[0];
-                blk.ry[k] = ray[1];
-                blk.d[k] = ns_to_s(e.t_ns - t_b) as f32;
-                blk.tr[k] = ns_to_s(e.t_ns - t_ref) as f32;
-                blk.pol[k] = if e.polarity { 1.0 } else { -1.0 };
-            }
-            // Rotation, translation and the model-independent part of the projection (all lanes;
-            // lanes past `n` hold stale but finite values and are ignored).
-            {
-                let Block {
-                    rx,
-                    ry,
-                    d,
-                    tr,
-                    px,
-                    py,
-                    r2,
-                    ok,
-                    ..
-                } = &mut blk;
-                for k in 0..BLOCK {
-                    let (a, b, dk) = (rx[k], ry[k], d[k]);
-                    let row = |i: usize| {
-                        let r0 = p0[i] * a + p0[i + 1] * b + p0[i + 2];
-                        let r1 = p1[i] * a + p1[i + 1] * b + p1[i + 2];
-                        let r2 = p2[i] * a + p2[i + 1] * b + p2[i + 2];
-                        r0 + dk * (r1 + dk * r2)
-                    };
-                    let t = tr[k];
-                    let x = row(0) + vel[0] * t;
-                    let y = row(3) + vel[1] * t;
-                    let zz = row(6) + vel[2] * t;
-                    // The models' "in front" test z > 1e-6 |p| (branch-free: `&`, selects).
-                    let front = (zz > 0.0) & (zz * zz > 1e-12 * (x * x + y * y + zz * zz));
-                    let iz = 1.0 / zz;
-                    let mx = if front { x * iz } else { 0.0 };
-                    let my = if front { y * iz } else { 0.0 };
-                    px[k] = mx;
-                    py[k] = my;
-                    r2[k] = mx * mx + my * my;
-                    ok[k] = if front { 1.0 } else { 0.0 };
-                }
-            }
-            self.proj.finish(&mut blk);
-            for k in 0..BLOCK {
-                let (x, y) = (blk.px[k], blk.py[k]);
-                // `>=` also rejects NaN.
-                let inside = (x >= 0.0) & (y >= 0.0) & (x < wl) & (y < hl);
-                blk.ok[k] = if inside { blk.ok[k] } else { 0.0 };
-            }
-            sink.block(evs, &blk);
-            start = end;
-        }
     }
 
     /// The warped pixel of every event (fast path; `None` when it leaves the camera's domain or
@@ -332,16 +263,49 @@ impl EventFrameBuilder {
         t_ref: Nanos,
         motion: &WindowMotion,
     ) -> Vec<Option<[f32; 2]>> {
-        struct Collect(Vec<Option<[f32; 2]>>);
-        impl BlockSink for Collect {
-            fn block(&mut self, evs: &[Event], b: &Block) {
-                self.0
-                    .extend((0..evs.len()).map(|k| (b.ok[k] != 0.0).then_some([b.px[k], b.py[k]])));
-            }
-        }
-        let mut out = Collect(Vec::with_capacity(events.len()));
-        self.warp_blocks(events, t_ref, motion, &mut out);
-        out.0
+        self.warp_positions_with(events, t_ref, motion, self.simd)
+    }
+
+    /// [`EventFrameBuilder::warp_positions`] with the AVX2 kernel (`simd`, when the CPU has it)
+    /// or the scalar reference.
+    fn warp_positions_with(
+        &self,
+        events: &[Event],
+        t_ref: Nanos,
+        motion: &WindowMotion,
+        simd: bool,
+    ) -> Vec<Option<[f32; 2]>> {
+        let mut out = Vec::with_capacity(events.len());
+        let mut blk = Block::new();
+        let mut lanes = [(0.0f32, 0.0f32, false); BLOCK];
+        let lens = &self.lens;
+        for_each_block(
+            &self.rays,
+            self.width,
+            events,
+            t_ref,
+            motion,
+            &mut blk,
+            |bp, blk| {
+                #[cfg(target_arch = "x86_64")]
+                if simd {
+                    // SAFETY: `simd` is only set when the CPU has AVX2 and FMA.
+                    unsafe { avx2::positions(lens, bp, blk, &mut lanes) };
+                    out.extend(
+                        lanes[..blk.n]
+                            .iter()
+                            .map(|&(u, v, ok)| ok.then_some([u, v])),
+                    );
+                    return;
+                }
+                let _ = simd;
+                out.extend((0..blk.n).map(|k| {
+                    let (u, v, ok) = warp::warp_lane(lens, bp, blk, k);
+                    ok.then_some([u, v])
+                }));
+            },
+        );
+        out
     }
 
     /// The reference warp of one event in `f64`, straight from the model: `Exp` of the rotation
@@ -360,80 +324,46 @@ impl EventFrameBuilder {
         self.cam.project(&xr).map(|p| [p.x, p.y])
     }
 
-    /// Warp and vote, with an AVX2 build of the block loops when the CPU has it (same
-    /// arithmetic: Rust never fuses multiply-adds, so both builds give identical votes).
+    /// Warp and vote: per block the footprints (AVX2 + FMA kernel when the CPU has them, else
+    /// the scalar reference; the same bits) and their addition to the votes.
     fn vote_warped(&mut self, events: &[Event], t_ref: Nanos, m: &WindowMotion) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
-                return unsafe { self.vote_warped_avx2(events, t_ref, m) };
-            }
-        }
-        self.vote_warped_impl(events, t_ref, m)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn vote_warped_avx2(&mut self, events: &[Event], t_ref: Nanos, m: &WindowMotion) {
-        self.vote_warped_impl(events, t_ref, m)
-    }
-
-    #[inline(always)]
-    fn vote_warped_impl(&mut self, events: &[Event], t_ref: Nanos, m: &WindowMotion) {
-        let mut voter = Voter {
-            w: self.width,
-            votes: std::mem::take(&mut self.votes),
-            idx: [0; BLOCK],
-            wt: [[0.0; BLOCK]; 4],
-        };
-        self.warp_blocks(events, t_ref, m, &mut voter);
-        self.votes = voter.votes;
+        let simd = self.simd;
+        let lens = &self.lens;
+        let votes = &mut self.votes;
+        for_each_block(
+            &self.rays,
+            self.width,
+            events,
+            t_ref,
+            m,
+            &mut self.blk,
+            |bp, blk| {
+                #[cfg(target_arch = "x86_64")]
+                if simd {
+                    // SAFETY: `simd` is only set when the CPU has AVX2 and FMA; the footprint
+                    // indices are clamped to `lens.max_idx`, so the four pixels of each lie in
+                    // the `w x h` vote buffer.
+                    unsafe { avx2::footprints_and_votes(lens, bp, blk, votes) };
+                    return;
+                }
+                let _ = simd;
+                warp::footprints_scalar(lens, bp, blk);
+                warp::scatter_scalar(lens, blk, votes);
+            },
+        );
     }
 
     /// Statistics (one pass, `f32` lanes summed into `f64` per block of 256 pixels) and 8-bit
-    /// normalisation; AVX2 build when the CPU has it (identical results).
+    /// normalisation (clearing the votes unless they are kept); AVX2 kernels when the CPU has
+    /// them (identical results).
     fn finish(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
-                return unsafe { self.finish_avx2(t_ns, events) };
-            }
-        }
-        self.finish_impl(t_ns, events)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn finish_avx2(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
-        self.finish_impl(t_ns, events)
-    }
-
-    #[inline(always)]
-    #[allow(clippy::manual_clamp)] // max/min map NaN to 0 (clamp would keep it)
-    #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
-    fn finish_impl(&mut self, t_ns: Nanos, events: usize) -> EventFrame {
         let (s1, s2, n) = vote_stats(&self.votes);
         let total = self.votes.len() as f64;
         let variance = s2 / total - (s1 / total).powi(2);
         let sigma = if n > 0.0 { (s2 / n).sqrt() as f32 } else { 1.0 };
         let k = 127.0 / (3.0 * sigma.max(1e-6));
-        // Round to nearest (ties to even) by the 2^23 trick, vectorisable unlike `as u8`.
-        let px = |v: f32| round_u8((128.0 + v * k).max(0.0).min(255.0));
-        let data: Vec<u8> = if self.keep_votes {
-            self.votes.iter().map(|&v| px(v)).collect()
-        } else {
-            // Normalise and clear in the same pass (the lines are in cache once).
-            self.votes
-                .iter_mut()
-                .map(|v| {
-                    let d = px(*v);
-                    *v = 0.0;
-                    d
-                })
-                .collect()
-        };
+        let mut data = vec![0u8; self.votes.len()];
+        normalise(&mut self.votes, k, !self.keep_votes, &mut data);
         EventFrame {
             t_ns,
             image: GrayImage::new(self.width, self.height, data).expect("sensor size"),
@@ -443,11 +373,6 @@ impl EventFrameBuilder {
     }
 }
 
-/// Events per block of the fast warp.
-const BLOCK: usize = 256;
-/// Largest rotation (rad) between an event and its block's reference time: the second-order
-/// expansion of `Exp(omega d)` then errs by at most `(5e-3)^3 / 6 = 2e-8` rad.
-const BLOCK_HALF_ANGLE: f64 = 5e-3;
 /// `2^23`: adding it rounds an `f32` in `[0, 2^22)` to an integer held in the low mantissa bits.
 const MAGIC: f32 = 8_388_608.0;
 
@@ -507,248 +432,95 @@ fn lane_sum(a: &[f32; 8]) -> f64 {
     a.iter().map(|&v| v as f64).sum::<f64>()
 }
 
-/// `floor(v)` for `0 <= v < 2^22` without the (scalar, saturating) float-to-int cast.
-#[inline(always)]
-fn floor_small(v: f32) -> f32 {
-    let r = (v + MAGIC) - MAGIC;
-    if r > v { r - 1.0 } else { r }
-}
-
-/// The integer value of an integral `f32` in `[0, 2^22)`.
-#[inline(always)]
-fn int_small(v: f32) -> u32 {
-    (v + MAGIC).to_bits() & 0x7F_FFFF
-}
-
-/// Receiver of the warped blocks of `EventFrameBuilder::warp_blocks`.
-trait BlockSink {
-    fn block(&mut self, evs: &[Event], blk: &Block);
-}
-
-/// Bilinear voting of warped blocks into the vote buffer.
-struct Voter {
-    w: usize,
-    votes: Vec<f32>,
-    idx: [u32; BLOCK],
-    wt: [[f32; BLOCK]; 4],
-}
-
-impl BlockSink for Voter {
-    #[inline(always)]
-    #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
-    fn block(&mut self, evs: &[Event], blk: &Block) {
-        let w = self.w;
-        // Bilinear footprint (vectorisable): floor by the 2^23 rounding trick (exact for
-        // 0 <= v < 2^22; invalid lanes are zeroed first), weights times the polarity, 0 for
-        // invalid events, which then add nothing to pixel 0.
-        for k in 0..BLOCK {
-            let ok = blk.ok[k] != 0.0;
-            let (x, y) = if ok {
-                (blk.px[k], blk.py[k])
-            } else {
-                (0.0, 0.0)
-            };
-            let (fx, fy) = (floor_small(x), floor_small(y));
-            let (a, b) = (x - fx, y - fy);
-            self.idx[k] = int_small(fy) * w as u32 + int_small(fx);
-            let p = if ok { blk.pol[k] } else { 0.0 };
-            let (pa, pb) = (p * a, p - p * a);
-            self.wt[0][k] = pb - pb * b;
-            self.wt[1][k] = pa - pa * b;
-            self.wt[2][k] = pb * b;
-            self.wt[3][k] = pa * b;
+/// Cut `events` into blocks (at most [`BLOCK`] events, rotation within
+/// [`warp::BLOCK_HALF_ANGLE`] of the middle, shorter than [`warp::MAX_BLOCK_SPAN_NS`]), fill the
+/// block's arrays (bearing, time from the middle, polarity) and hand each to `f` with its
+/// homography terms.
+fn for_each_block(
+    rays: &[[f32; 2]],
+    width: usize,
+    events: &[Event],
+    t_ref: Nanos,
+    m: &WindowMotion,
+    blk: &mut Block,
+    mut f: impl FnMut(&BlockParams, &mut Block),
+) {
+    let wn = m.omega_c.norm();
+    // Longest block (ns): the camera turns by at most 2 BLOCK_HALF_ANGLE within a block.
+    let max_span = if wn > 0.0 {
+        (2.0 * warp::BLOCK_HALF_ANGLE / wn * 1e9).min(warp::MAX_BLOCK_SPAN_NS as f64) as i64
+    } else {
+        warp::MAX_BLOCK_SPAN_NS
+    };
+    let vz = m.velocity_c.map_or(Vector3::zeros(), |v| v / m.depth_m);
+    let mut start = 0;
+    while start < events.len() {
+        let t_s = events[start].t_ns;
+        // The block ends before the first event later than `t_s + max_span` (the times are
+        // ordered: a binary search) or after `BLOCK` events.
+        let lim = (start + BLOCK).min(events.len());
+        let t_max = t_s.saturating_add(max_span);
+        let end = start + 1 + events[start + 1..lim].partition_point(|e| e.t_ns <= t_max);
+        let evs = &events[start..end];
+        let t_b = t_s + (evs[evs.len() - 1].t_ns - t_s) / 2;
+        let bp = BlockParams::new(&m.omega_c, &vz, ns_to_s(t_b - t_ref));
+        blk.n = evs.len();
+        let lanes = blk.ray.iter_mut().zip(&mut blk.dt).zip(&mut blk.pol);
+        for (e, ((ray, dt), pol)) in evs.iter().zip(lanes) {
+            // NaN bearings (no unprojection) make the point NaN, which fails the front test.
+            *ray = rays[e.y as usize * width + e.x as usize];
+            // |t - t_b| <= MAX_BLOCK_SPAN_NS / 2: fits, and is exact in f32.
+            *dt = (e.t_ns - t_b) as i32;
+            *pol = polarity_sign(e.polarity);
         }
-        let votes = &mut self.votes;
-        let [w0, w1, w2, w3] = &self.wt;
-        for k in 0..evs.len() {
-            let i = self.idx[k] as usize;
-            votes[i] += w0[k];
-            votes[i + 1] += w1[k];
-            votes[i + w] += w2[k];
-            votes[i + w + 1] += w3[k];
+        f(&bp, blk);
+        start = end;
+    }
+}
+
+/// `out[i] = round(clamp(128 + k votes[i], 0, 255))` (ties to even), zeroing the votes when
+/// `clear` (the lines are in cache once); AVX2 + FMA kernel when the CPU has it (identical
+/// bytes).
+fn normalise(votes: &mut [f32], k: f32, clear: bool, out: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if simd_available() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked above).
+            return unsafe { avx2::normalise(votes, k, clear, out) };
         }
     }
+    normalise_scalar(votes, k, clear, out)
+}
+
+/// The scalar reference of [`normalise`].
+fn normalise_scalar(votes: &mut [f32], k: f32, clear: bool, out: &mut [u8]) {
+    for (v, o) in votes.iter_mut().zip(out.iter_mut()) {
+        *o = normalise_px(*v, k);
+        if clear {
+            *v = 0.0;
+        }
+    }
+}
+
+/// One pixel of [`normalise`]: `v k + 128` fused, `min(., 255)` then `max(., 0)` (NaN: 255, as
+/// the kernel), round to nearest (ties to even) by the `2^23` trick.
+#[inline(always)]
+#[allow(clippy::manual_clamp)] // min/max map NaN to 255 as the kernel (clamp would keep it)
+fn normalise_px(v: f32, k: f32) -> u8 {
+    round_u8(v.mul_add(k, 128.0).min(255.0).max(0.0))
+}
+
+/// `+1.0` for ON, `-1.0` for OFF events, by flipping the sign bit of `-1.0` (the compiler
+/// turned the `if` into a branch, mispredicted on half of the random polarities).
+#[inline(always)]
+fn polarity_sign(on: bool) -> f32 {
+    f32::from_bits(0xBF80_0000 ^ ((on as u32) << 31))
 }
 
 /// `v` in `[0, 255]` rounded to the nearest integer (ties to even).
 #[inline(always)]
 fn round_u8(v: f32) -> u8 {
     ((v + MAGIC).to_bits() & 0xFF) as u8
-}
-
-/// Structure-of-arrays scratch of one block of events (see `EventFrameBuilder::warp_blocks`).
-#[derive(Debug, Clone)]
-struct Block {
-    n: usize,
-    /// Bearing `(x/z, y/z)` of the event pixel.
-    rx: [f32; BLOCK],
-    ry: [f32; BLOCK],
-    /// Time from the block's reference time and from `t_ref` (s).
-    d: [f32; BLOCK],
-    tr: [f32; BLOCK],
-    /// Polarity `+-1`.
-    pol: [f32; BLOCK],
-    /// Normalised then (after `Projector::finish`) pixel coordinates, `r^2` of the former.
-    px: [f32; BLOCK],
-    py: [f32; BLOCK],
-    r2: [f32; BLOCK],
-    /// 1 for a valid event, 0 otherwise.
-    ok: [f32; BLOCK],
-}
-
-impl Block {
-    fn new() -> Self {
-        Block {
-            n: 0,
-            rx: [0.0; BLOCK],
-            ry: [0.0; BLOCK],
-            d: [0.0; BLOCK],
-            tr: [0.0; BLOCK],
-            pol: [0.0; BLOCK],
-            px: [0.0; BLOCK],
-            py: [0.0; BLOCK],
-            r2: [0.0; BLOCK],
-            ok: [0.0; BLOCK],
-        }
-    }
-}
-/// Intervals of the equidistant radial table.
-const RADIAL_TABLE: usize = 2048;
-
-/// Fast `f32` projection of a camera-frame point.
-///
-/// - Radial-tangential pinhole: the model polynomial directly.
-/// - Equidistant fisheye: `m = g(s) (x, y) / z` with `s = (x^2 + y^2) / z^2` and
-///   `g(s) = theta_d(atan(sqrt s)) / sqrt s` (`g(0) = 1`), tabulated on `[0, s_tab]` and
-///   interpolated linearly (`g` is smooth in `s`; the error is below `1e-3` px, tested). `s_tab`
-///   covers the image corners; farther points use the exact `f64` projection.
-#[derive(Debug, Clone)]
-enum Projector {
-    Radtan {
-        k: [f32; 8],
-        r2_max: f32,
-    },
-    Equidistant {
-        k: [f32; 4],
-        s_tab: f32,
-        inv_ds: f32,
-        table: Box<[f32; RADIAL_TABLE + 1]>,
-        theta_max: f64,
-        poly: [f64; 4],
-    },
-}
-
-impl Projector {
-    fn new(cam: &AnyCamera) -> Self {
-        match cam {
-            AnyCamera::PinholeRadtan(c) => Projector::Radtan {
-                k: [c.fx, c.fy, c.cx, c.cy, c.k1, c.k2, c.p1, c.p2].map(|v| v as f32),
-                r2_max: c.max_radius2().min(f32::MAX as f64) as f32,
-            },
-            AnyCamera::Equidistant(c) => {
-                // Largest distorted radius inside the image (the corners, one pixel out).
-                let (w, h) = (c.width as f64, c.height as f64);
-                let rho = [(-1.0, -1.0), (w, -1.0), (-1.0, h), (w, h)]
-                    .iter()
-                    .map(|&(u, v)| ((u - c.cx) / c.fx).hypot((v - c.cy) / c.fy))
-                    .fold(0.0f64, f64::max);
-                // theta_d is increasing below max_theta: bisect theta_d(theta) = rho.
-                let (mut lo, mut hi) = (0.0f64, c.max_theta());
-                for _ in 0..60 {
-                    let mid = 0.5 * (lo + hi);
-                    if c.theta_d(mid).0 < rho {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                let theta = hi.min(85f64.to_radians());
-                let s_tab = theta.tan().powi(2);
-                let ds = s_tab / RADIAL_TABLE as f64;
-                let table = Box::new(std::array::from_fn(|i| {
-                    let r = (ds * i as f64).sqrt();
-                    if r < 1e-12 {
-                        1.0
-                    } else {
-                        (c.theta_d(r.atan()).0 / r) as f32
-                    }
-                }));
-                Projector::Equidistant {
-                    k: [c.fx, c.fy, c.cx, c.cy].map(|v| v as f32),
-                    s_tab: s_tab as f32,
-                    inv_ds: (1.0 / ds) as f32,
-                    table,
-                    theta_max: c.max_theta(),
-                    poly: c.k,
-                }
-            }
-        }
-    }
-
-    /// Turn the normalised coordinates of a block into pixels (distortion, intrinsics);
-    /// clears `ok` where the model rejects the point.
-    #[inline(always)]
-    #[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
-    fn finish(&self, blk: &mut Block) {
-        match self {
-            Projector::Radtan { k, r2_max } => {
-                let [fx, fy, cx, cy, k1, k2, p1, p2] = *k;
-                for i in 0..BLOCK {
-                    let (mx, my, r2) = (blk.px[i], blk.py[i], blk.r2[i]);
-                    let d = 1.0 + r2 * (k1 + k2 * r2);
-                    let xd = mx * d + 2.0 * p1 * mx * my + p2 * (r2 + 2.0 * mx * mx);
-                    let yd = my * d + p1 * (r2 + 2.0 * my * my) + 2.0 * p2 * mx * my;
-                    blk.px[i] = fx * xd + cx;
-                    blk.py[i] = fy * yd + cy;
-                    blk.ok[i] = if r2 <= *r2_max { blk.ok[i] } else { 0.0 };
-                }
-            }
-            Projector::Equidistant {
-                k,
-                s_tab,
-                inv_ds,
-                table,
-                theta_max,
-                poly,
-            } => {
-                let [fx, fy, cx, cy] = *k;
-                // Table lookup on every lane (vectorisable gather: the index is clamped into
-                // the table), then the exact factor for the rare points beyond the table.
-                let mut g = [0.0f32; BLOCK];
-                let umax = (RADIAL_TABLE - 1) as f32;
-                for i in 0..BLOCK {
-                    // `min` maps NaN to the bound; 0 <= u <= RADIAL_TABLE - 1.
-                    let u = (blk.r2[i] * inv_ds).min(umax).max(0.0);
-                    let j = int_small(floor_small(u)) as usize;
-                    let j = j.min(RADIAL_TABLE - 1);
-                    let t = u - j as f32;
-                    g[i] = table[j] + t * (table[j + 1] - table[j]);
-                }
-                for i in 0..blk.n {
-                    let r2 = blk.r2[i];
-                    if r2 < *s_tab {
-                        continue;
-                    }
-                    // Beyond the table (outside the image unless the lens sees past 85 deg):
-                    // the exact factor, NaN where the model rejects the angle.
-                    let r = (r2 as f64).sqrt();
-                    let th = r.atan();
-                    g[i] = if th < *theta_max {
-                        let t2 = th * th;
-                        let pl =
-                            1.0 + t2 * (poly[0] + t2 * (poly[1] + t2 * (poly[2] + t2 * poly[3])));
-                        (th * pl / r) as f32
-                    } else {
-                        f32::NAN
-                    };
-                }
-                for i in 0..BLOCK {
-                    blk.px[i] = fx * g[i] * blk.px[i] + cx;
-                    blk.py[i] = fy * g[i] * blk.py[i] + cy;
-                }
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -837,6 +609,7 @@ mod tests {
                 let t_ref = span_ns;
                 let fast = b.warp_positions(&ev, t_ref, &m);
                 let (mut worst, mut both) = (0.0f64, 0);
+                let mut errs = Vec::with_capacity(n);
                 for (e, f) in ev.iter().zip(&fast) {
                     let exact = b.warp_exact(e, t_ref, &m);
                     // Inside the voting region both must agree on existence and position.
@@ -848,7 +621,9 @@ mod tests {
                     };
                     match (exact, f) {
                         (Some(x), Some(f)) => {
-                            worst = worst.max((x[0] - f[0] as f64).hypot(x[1] - f[1] as f64));
+                            let e = (x[0] - f[0] as f64).hypot(x[1] - f[1] as f64);
+                            worst = worst.max(e);
+                            errs.push(e);
                             both += 1;
                         }
                         (Some(x), None) => assert!(!inside(x), "fast path lost {e:?}"),
@@ -859,15 +634,200 @@ mod tests {
                     }
                 }
                 assert!(both > n / 4, "{both} events inside");
+                errs.sort_by(f64::total_cmp);
                 eprintln!(
-                    "{:?} omega {omega:?}: worst warp error {worst:.2e} px",
-                    info.model
+                    "{:?} omega {omega:?}: warp error median {:.2e} px, worst {worst:.2e} px",
+                    info.model,
+                    errs[errs.len() / 2]
                 );
                 assert!(
                     worst < 0.01,
                     "{:?} omega {omega:?}: worst {worst} px",
                     info.model
                 );
+            }
+        }
+    }
+
+    /// `(median, max)` distance (px) between the fast and the `f64` reference warp over the
+    /// events both place inside the image (at least a quarter of them).
+    fn warp_error(
+        b: &EventFrameBuilder,
+        ev: &[Event],
+        t_ref: Nanos,
+        m: &WindowMotion,
+    ) -> (f64, f64) {
+        let fast = b.warp_positions(ev, t_ref, m);
+        let mut errs: Vec<f64> = ev
+            .iter()
+            .zip(&fast)
+            .filter_map(|(e, f)| {
+                let x = b.warp_exact(e, t_ref, m)?;
+                let f = (*f)?;
+                Some((x[0] - f[0] as f64).hypot(x[1] - f[1] as f64))
+            })
+            .collect();
+        assert!(
+            errs.len() > ev.len() / 4,
+            "{} of {} inside",
+            errs.len(),
+            ev.len()
+        );
+        errs.sort_by(f64::total_cmp);
+        (errs[errs.len() / 2], errs[errs.len() - 1])
+    }
+
+    /// The warp error on the benchmark's events (15000 uniformly random events over 5 ms at
+    /// 20 rad/s, `benches/event_frame.rs`) and on the real `ecd_slider_depth` events (the
+    /// DAVIS240 calibration, the slider's translation as in `tests/real_data.rs`, and the same
+    /// with a 20 rad/s rotation added).
+    #[test]
+    fn warp_error_on_bench_and_real_events() {
+        use ftq_core::camera::reference_event_camera;
+        use ftq_core::msg::CameraModel;
+        let bench_motion = WindowMotion {
+            omega_c: Vector3::new(0.3, -0.2, 20.0),
+            velocity_c: Some(Vector3::new(0.5, 0.1, 0.0)),
+            depth_m: 1.5,
+        };
+        for info in [reference_event_camera(), reference_frame_camera()] {
+            let b = EventFrameBuilder::new(AnyCamera::from_info(&info).unwrap());
+            let mut rng = ftq_core::rng::Rng::new(1);
+            let n = 15000;
+            let ev: Vec<Event> = (0..n)
+                .map(|i| Event {
+                    t_ns: (i as i64 * 5_000_000) / n as i64,
+                    x: rng.below(info.width as u64) as u16,
+                    y: rng.below(info.height as u64) as u16,
+                    polarity: rng.chance(0.5),
+                })
+                .collect();
+            let (med, max) = warp_error(&b, &ev, 5_000_000, &bench_motion);
+            eprintln!(
+                "bench events, {:?}: median {med:.2e} px, max {max:.2e} px",
+                info.model
+            );
+            assert!(max < 0.01);
+        }
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../shared/data/ecd_slider_depth/events_chunk_first50k.txt"
+        ))
+        .unwrap();
+        let ev: Vec<Event> = text
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| {
+                let f: Vec<&str> = l.split_whitespace().collect();
+                Event {
+                    t_ns: (f[0].parse::<f64>().unwrap() * 1e9).round() as i64,
+                    x: f[1].parse().unwrap(),
+                    y: f[2].parse().unwrap(),
+                    polarity: f[3] == "1",
+                }
+            })
+            .collect();
+        let cam = AnyCamera::from_model(
+            240,
+            180,
+            &CameraModel::PinholeRadtan {
+                fx: 335.419462958,
+                fy: 335.352935612,
+                cx: 129.924663379,
+                cy: 99.1864303447,
+                k1: -0.138592767408,
+                k2: 0.0933736664192,
+                p1: -0.000335586987532,
+                p2: 0.000173720158228,
+            },
+        )
+        .unwrap();
+        let b = EventFrameBuilder::new(cam);
+        let slider = WindowMotion {
+            omega_c: Vector3::zeros(),
+            velocity_c: Some(Vector3::new(0.317, 0.0, 0.0)),
+            depth_m: 1.0,
+        };
+        let spinning = WindowMotion {
+            omega_c: Vector3::new(0.5, -1.0, 20.0),
+            ..slider
+        };
+        for (name, m) in [("slider", slider), ("slider + 20 rad/s", spinning)] {
+            let (mut med, mut max) = (0.0f64, 0.0f64);
+            for end in (15000..=50000).step_by(5000) {
+                let win = &ev[end - 15000..end];
+                let (a, b) = warp_error(&b, win, win[win.len() - 1].t_ns, &m);
+                med = med.max(a);
+                max = max.max(b);
+            }
+            eprintln!("ecd_slider_depth, {name}: median <= {med:.2e} px, max {max:.2e} px");
+            assert!(max < 0.01);
+        }
+    }
+
+    /// The AVX2 + FMA warp kernel gives the scalar reference's positions and votes bit for bit
+    /// (both cameras, slow and fast rotation, events off the image and past the fisheye table).
+    #[test]
+    fn warp_kernels_agree() {
+        use ftq_core::camera::reference_event_camera;
+        if !simd_available() {
+            eprintln!("no AVX2 + FMA: only the scalar kernel runs here");
+            return;
+        }
+        for info in [reference_event_camera(), reference_frame_camera()] {
+            let cam = AnyCamera::from_info(&info).unwrap();
+            let (mut a, mut b) = (EventFrameBuilder::new(cam), EventFrameBuilder::new(cam));
+            b.simd = false;
+            a.keep_votes(true);
+            b.keep_votes(true);
+            let mut rng = ftq_core::rng::Rng::new(11);
+            for (omega, vel, span_ns, n) in [
+                (
+                    Vector3::new(0.3, -0.2, 20.0),
+                    Some(Vector3::new(0.5, 0.1, 0.0)),
+                    5_000_000,
+                    15000,
+                ),
+                (Vector3::new(30.0, 40.0, -30.0), None, 20_000_000, 3001),
+                (
+                    Vector3::new(0.0, 0.0, 0.0),
+                    Some(Vector3::new(0.0, 0.0, 2.0)),
+                    1_000_000,
+                    77,
+                ),
+            ] {
+                let m = WindowMotion {
+                    omega_c: omega,
+                    velocity_c: vel,
+                    depth_m: 1.5,
+                };
+                let ev: Vec<Event> = (0..n)
+                    .map(|i| Event {
+                        t_ns: (i as i64 * span_ns) / n as i64,
+                        x: rng.below(info.width as u64) as u16,
+                        y: rng.below(info.height as u64) as u16,
+                        polarity: rng.chance(0.5),
+                    })
+                    .collect();
+                let (pa, pb) = (
+                    a.warp_positions_with(&ev, span_ns, &m, true),
+                    a.warp_positions_with(&ev, span_ns, &m, false),
+                );
+                let bits = |p: &Option<[f32; 2]>| p.map(|q| q.map(f32::to_bits));
+                assert!(pa.iter().zip(&pb).all(|(x, y)| bits(x) == bits(y)));
+                let inside = pa.iter().filter(|p| p.is_some()).count();
+                assert!(inside > n / 4 && inside < n, "{inside} of {n} inside");
+                let (fa, fb) = (
+                    a.build(&ev, span_ns, Some(&m)).unwrap(),
+                    b.build(&ev, span_ns, Some(&m)).unwrap(),
+                );
+                assert!(
+                    a.votes()
+                        .iter()
+                        .zip(b.votes())
+                        .all(|(x, y)| x.to_bits() == y.to_bits())
+                );
+                assert_eq!(fa.image, fb.image);
             }
         }
     }
@@ -896,6 +856,40 @@ mod tests {
             );
             let nz = v.iter().filter(|&&x| x != 0.0).count();
             assert_eq!(s.2, nz as f64);
+        }
+    }
+
+    /// The AVX2 normalisation gives the scalar reference's bytes (saturation at both ends,
+    /// ties, lengths with and without a tail) and clears the votes alike.
+    #[test]
+    fn normalise_kernels_agree() {
+        let mut rng = ftq_core::rng::Rng::new(6);
+        for len in [0usize, 7, 32, 33, 89960, 90240] {
+            let v: Vec<f32> = (0..len)
+                .map(|i| match i % 5 {
+                    0 => 0.0,
+                    1 => (rng.uniform() * 40.0 - 20.0) as f32,
+                    2 => 0.5 + (rng.below(7) as f32 - 3.0),
+                    _ => (rng.uniform() * 4.0 - 2.0) as f32,
+                })
+                .collect();
+            for clear in [false, true] {
+                let (mut va, mut vb) = (v.clone(), v.clone());
+                let (mut oa, mut ob) = (vec![0u8; len], vec![0u8; len]);
+                normalise(&mut va, 21.0, clear, &mut oa);
+                normalise_scalar(&mut vb, 21.0, clear, &mut ob);
+                assert_eq!(oa, ob, "len {len}");
+                assert!(va.iter().zip(&vb).all(|(x, y)| x.to_bits() == y.to_bits()));
+                assert_eq!(
+                    va.iter().all(|&x| x == 0.0),
+                    clear || v.iter().all(|&x| x == 0.0)
+                );
+            }
+            // Spot values: 128 + 0.5 k rounds to even.
+            let mut w = vec![0.5f32 / 21.0, -1e9, 1e9, 0.0];
+            let mut o = vec![0u8; 4];
+            normalise_scalar(&mut w, 21.0, false, &mut o);
+            assert_eq!(o, [128, 0, 255, 128]);
         }
     }
 
