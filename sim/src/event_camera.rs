@@ -27,7 +27,9 @@
 //! `F R_dark` in bright light (v2e's intensity-dependent shot-noise rate with `F = 0.25`), each
 //! a random-polarity event that also moves `y_ref` by one threshold. The AER readout carries at
 //! most `max_event_rate_hz` (DAVIS346 data sheet: 12 Mev/s); beyond it events are lost (a
-//! seeded, uniform thinning of the packet).
+//! seeded, uniform thinning of the packet: every event is kept with probability `cap / n`,
+//! the draws forked per run of the packet's sort buckets, so they do not depend on the thread
+//! count).
 //!
 //! # Sampling
 //!
@@ -833,6 +835,26 @@ mod tests {
         };
         let one = on(1);
         assert!(one.len() > 1000, "{}", one.len());
+        assert_eq!(one, on(3));
+    }
+
+    #[test]
+    fn readout_thinning_does_not_depend_on_the_thread_count() {
+        let on = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| run(EventCameraParams::default(), 500.0, 20.0, 10).0)
+        };
+        let one = on(1);
+        // 10 ms at the 12 Mev/s limit: 120 000 events are left of the raw crossings.
+        let cap = 12e6 * 10e-3;
+        assert!(
+            (one.len() as f64 - cap).abs() < 0.01 * cap,
+            "{} events after the readout",
+            one.len()
+        );
         assert_eq!(one, on(3));
     }
 

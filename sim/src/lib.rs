@@ -13,7 +13,8 @@
 //!   results either way);
 //! - [`frame_camera`]: exposure, gain, auto-exposure, motion blur, shot / read noise, 8 bits;
 //! - [`event_camera`]: ESIM threshold crossings on a v2e photoreceptor with noise (the
-//!   pixel update in `event_pixel`, eight pixels at a time);
+//!   pixel update in `event_pixel`, eight pixels at a time; the input from a log-domain copy
+//!   of the texture; events as packed keys ordered by the parallel bucket sort of `radix`);
 //! - [`scenario`]: the TOML scenario; [`simulator`]: everything advanced by the closed loop;
 //! - [`fidelity`]: the checks behind `ftq sim-check` (blur, sampling convergence, lux sweep,
 //!   spin after failure);
