@@ -39,6 +39,12 @@ pub struct TrackerParams {
     pub klt: WarpedParams,
     /// Forward-backward round-trip tolerance (px).
     pub fb_threshold_px: f64,
+    /// Convergence tolerance (px) of the backward pass's iterations (the forward pass uses
+    /// `klt.epsilon`). The round trip is only compared with `fb_threshold_px`, so it need not
+    /// converge to `klt.epsilon`: 0.05 px (default) instead of 0.01 px saves ~5 % of
+    /// `tracker_spin_22rad_s` and moves few decisions (synthetic 20 rad/s test: the same
+    /// median error and survival).
+    pub fb_epsilon_px: f64,
     /// How the backward pass of the forward-backward check runs.
     pub backward: BackwardPass,
     /// RANSAC settings; `None` disables outlier rejection.
@@ -60,6 +66,7 @@ impl Default for TrackerParams {
             bucket: BucketParams::default(),
             klt: WarpedParams::default(),
             fb_threshold_px: 0.5,
+            fb_epsilon_px: 0.05,
             backward: BackwardPass::default(),
             ransac: Some(RansacParams::default()),
             redetect_below: 70,
@@ -171,6 +178,12 @@ impl FeatureTracker {
             return Err(FrontendError::BadParameter {
                 name: "klt.windows",
                 why: "every window must be at least 3 px".into(),
+            });
+        }
+        if params.fb_epsilon_px.is_nan() || params.fb_epsilon_px < 0.0 {
+            return Err(FrontendError::BadParameter {
+                name: "fb_epsilon_px",
+                why: format!("must be non-negative, got {}", params.fb_epsilon_px),
             });
         }
         if params.fb_threshold_px.is_nan() || params.fb_threshold_px <= 0.0 {
@@ -327,6 +340,10 @@ impl FeatureTracker {
                 None => stats.lost_klt += 1,
             }
         }
+        let klt = WarpedParams {
+            epsilon: self.params.fb_epsilon_px,
+            ..klt
+        };
         let bwd = match self.params.backward {
             BackwardPass::FromStart { max_level } => {
                 let klt = WarpedParams {
@@ -408,5 +425,36 @@ impl FeatureTracker {
             }
         }
         added
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ftq_core::camera::reference_frame_camera;
+
+    #[test]
+    fn bad_parameters_are_errors() {
+        let cam = || AnyCamera::from_info(&reference_frame_camera()).unwrap();
+        for p in [
+            TrackerParams {
+                fb_epsilon_px: f64::NAN,
+                ..TrackerParams::default()
+            },
+            TrackerParams {
+                fb_epsilon_px: -0.1,
+                ..TrackerParams::default()
+            },
+            TrackerParams {
+                fb_threshold_px: 0.0,
+                ..TrackerParams::default()
+            },
+        ] {
+            assert!(matches!(
+                FeatureTracker::new(cam(), p),
+                Err(FrontendError::BadParameter { .. })
+            ));
+        }
+        assert!(FeatureTracker::new(cam(), TrackerParams::default()).is_ok());
     }
 }

@@ -307,7 +307,8 @@ fn backward_pass_from_start_agrees_with_the_independent_one() {
     );
     // One borderline decision changes the later re-detections, whose tracks then count as
     // different here: 706 of 706 identical with the template of before 2026-12-14, 670 of 729
-    // with the warped-patch template.
+    // with the warped-patch template, 648 of 729 with the backward pass's tolerance
+    // `fb_epsilon_px` 0.05 px.
     assert!(same as f64 >= 0.85 * total as f64, "{same} of {total}");
     let (ef, es) = (evaluate(&rig, &fast), evaluate(&rig, &slow));
     assert!(median(&ef.errors) < 0.3 && median(&ef.errors) <= median(&es.errors) + 0.02);
