@@ -28,8 +28,7 @@
 //! a random-polarity event that also moves `y_ref` by one threshold. The AER readout carries at
 //! most `max_event_rate_hz` (DAVIS346 data sheet: 12 Mev/s); beyond it events are lost (a
 //! seeded, uniform thinning of the packet: every event is kept with probability `cap / n`,
-//! the draws forked per run of the packet's sort buckets, so they do not depend on the thread
-//! count).
+//! the draws forked per tile, so they do not depend on the thread count).
 //!
 //! # Sampling
 //!
@@ -326,7 +325,7 @@ struct LogTexture {
 /// Subdivision of the probe schedule into the global grid the tiles pick their instants from.
 const GRID: usize = 8;
 
-/// Buckets of the packet sort per run of the parallel decode (and of the readout's draws).
+/// Buckets of the packet sort per run of the parallel decode.
 const DECODE_RUN: usize = 64;
 
 impl EventCamera {
@@ -691,66 +690,51 @@ impl EventCamera {
 
         let total: usize = self.tiles.iter().map(|t| t.out.events.len()).sum();
         let noise: usize = self.tiles.iter().map(|t| t.out.noise).sum();
+        // Readout limit: each event is kept with probability `cap / total`, independently, so
+        // the thinning can come before the ordering (fewer keys to sort): tile `i` draws from
+        // stream `i` forked from the camera's drop stream (independent of the thread count).
+        let cap = if self.params.max_event_rate_hz > 0.0 {
+            (self.params.max_event_rate_hz * span_s).floor() as usize
+        } else {
+            usize::MAX
+        };
+        if total > cap {
+            let keep = cap as f64 / total as f64;
+            let drop_base = self.drop_rng.clone();
+            self.drop_rng.next_u64();
+            // `uniform() < keep` without a branch per event: `uniform()` is `(u >> 11) 2^-53`,
+            // so it is below `keep` exactly when `u >> 11` is below `ceil(keep 2^53)`; every key
+            // is written and the count advances only for the kept ones.
+            let limit = (keep * (1u64 << 53) as f64).ceil() as u64;
+            self.tiles.par_iter_mut().enumerate().for_each(|(i, t)| {
+                let mut rng = drop_base.fork(i as u64);
+                let ks = &mut t.out.events;
+                let mut j = 0;
+                for i in 0..ks.len() {
+                    ks[j] = ks[i];
+                    j += ((rng.next_u64() >> 11) < limit) as usize;
+                }
+                ks.truncate(j);
+            });
+        }
         // Time order; ties by pixel and polarity, so the order is a function of the events
         // alone (not of the tiling or the thread count): a parallel bucket sort of the keys
         // (its buffers and the tiles' kept from packet to packet).
         let parts: Vec<&[u64]> = self.tiles.iter().map(|t| t.out.events.as_slice()).collect();
         crate::radix::sort_parts(&parts, self.key.bits(t_key_max), &mut self.sort);
         drop(parts);
-        let (keys, start) = (&mut self.sort.keys, &self.sort.start);
-        // Readout limit: each event is kept with probability `cap / total`, drawn per run of
-        // buckets from a stream forked from the camera's drop stream (so the draws do not depend
-        // on the thread count), decoded in parallel.
-        let cap = if self.params.max_event_rate_hz > 0.0 {
-            (self.params.max_event_rate_hz * span_s).floor() as usize
-        } else {
-            usize::MAX
-        };
-        let keep = (total > cap).then(|| cap as f64 / total as f64);
-        let drop_base = self.drop_rng.clone();
-        if keep.is_some() {
-            self.drop_rng.next_u64();
-        }
+        let (keys, start) = (&self.sort.keys, &self.sort.start);
+        let kept = keys.len();
+        // Decoded in parallel, runs of DECODE_RUN buckets into their parts of the output.
         let (key, base) = (self.key, origin + key_base);
-        // Runs of DECODE_RUN buckets: each keeps its events in place (the kept keys to the front
-        // of its range), then decodes them into its part of the output.
-        let mut runs: Vec<&mut [u64]> = Vec::with_capacity(start.len().div_ceil(DECODE_RUN));
-        let mut rest: &mut [u64] = keys;
-        for r in (0..start.len() - 1).step_by(DECODE_RUN) {
-            let len = start[(r + DECODE_RUN).min(start.len() - 1)] - start[r];
-            let (head, tail) = rest.split_at_mut(len);
-            runs.push(head);
-            rest = tail;
-        }
-        let kept_runs: Vec<usize> = runs
-            .par_iter_mut()
-            .enumerate()
-            .map(|(r, ks)| match keep {
-                None => ks.len(),
-                Some(keep) => {
-                    // `uniform() < keep` without a branch per event: `uniform()` is
-                    // `(u >> 11) 2^-53`, so it is below `keep` exactly when `u >> 11` is below
-                    // `ceil(keep 2^53)`; every key is written and the count advances only for
-                    // the kept ones.
-                    let mut rng = drop_base.fork(r as u64);
-                    let limit = (keep * (1u64 << 53) as f64).ceil() as u64;
-                    let mut j = 0;
-                    for i in 0..ks.len() {
-                        ks[j] = ks[i];
-                        j += ((rng.next_u64() >> 11) < limit) as usize;
-                    }
-                    j
-                }
-            })
-            .collect();
-        let kept: usize = kept_runs.iter().sum();
         let mut events: Vec<Event> = Vec::with_capacity(kept);
         let mut slots: Vec<(&mut [std::mem::MaybeUninit<Event>], &[u64])> =
-            Vec::with_capacity(runs.len());
+            Vec::with_capacity(start.len().div_ceil(DECODE_RUN));
         let mut free = &mut events.spare_capacity_mut()[..kept];
-        for (ks, &k) in runs.iter().zip(&kept_runs) {
-            let (head, tail) = free.split_at_mut(k);
-            slots.push((head, &ks[..k]));
+        for r in (0..start.len() - 1).step_by(DECODE_RUN) {
+            let (a, b) = (start[r], start[(r + DECODE_RUN).min(start.len() - 1)]);
+            let (head, tail) = free.split_at_mut(b - a);
+            slots.push((head, &keys[a..b]));
             free = tail;
         }
         slots.par_iter_mut().for_each(|(dst, ks)| {
@@ -759,8 +743,8 @@ impl EventCamera {
             }
         });
         drop(slots);
-        // SAFETY: the runs' slots tile the first `kept` elements, and each slot was written in
-        // full (one event per kept key, `kept_runs[r]` of them).
+        // SAFETY: the slots tile the first `kept` elements (the bucket starts run from 0 to
+        // `kept`), and each slot was written in full (one event per key of its buckets).
         unsafe { events.set_len(kept) };
         let dropped = total - kept;
         let (w, h) = (self.geom.width(), self.geom.height());
