@@ -13,7 +13,10 @@
 //!   `Ix = [-3 0 3; -10 0 10; -3 0 3] * I`, `Iy = Ix^T`-kernel, as `i16`, with
 //!   `BORDER_REFLECT_101` at the image edge. They are 32 times the intensity gradient.
 //! - [`Pyramid`] is a plain Gaussian pyramid of [`GrayImage`]s; [`KltPyramid`] the padded form
-//!   with optional derivatives used by [`crate::klt`].
+//!   with optional derivatives used by [`crate::klt`], or (built by [`KltPyramid::new_warped`],
+//!   as the tracker does) with row pairs instead: each byte of the padded level followed by the
+//!   one a row below ([`KltLevel::pairs`]), so that one 4-byte read holds a 2 x 2
+//!   neighbourhood for the gyro-aided tracker's bilinear template.
 
 use crate::image::GrayImage;
 
