@@ -9,6 +9,8 @@
 //!   100 ms (throughput reported in events per second of wall time), default (adaptive)
 //!   sampling; target >= 1x real time (< 100 ms);
 //! - `events_spin_100ms_2px`: the same at `max_px_per_sample = 2` (half the samples);
+//! - `events_spin_100ms_ln_reads_baseline`: the default with `log_texture = false` (the `ln` of
+//!   every reflectance read, the input before the log-domain texture);
 //! - `events_spin_100ms_uniform_baseline`: the same with the previous default schedule (uniform,
 //!   0.5 px per sample), the baseline of the speed-up in the same run.
 //!
@@ -144,6 +146,21 @@ fn events_spin_100ms_2px(b: Bencher) {
     // The same at 2 px of motion per sample (a configuration for sweeps: +1.9 % events).
     let p = EventCameraParams {
         max_px_per_sample: 2.0,
+        ..Default::default()
+    };
+    let (mut probe, u) = spinning_with(CameraChoice::Events, p.clone());
+    let n = fly(&mut probe, u, 100_000_000);
+    b.counter(ItemsCount::new(n))
+        .with_inputs(|| spinning_with(CameraChoice::Events, p.clone()))
+        .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 100_000_000));
+}
+
+#[divan::bench(sample_count = 2)]
+fn events_spin_100ms_ln_reads_baseline(b: Bencher) {
+    // The default schedule with the `ln` of every reflectance read instead of the log-domain
+    // texture (the input before session 5), the baseline of that step in the same run.
+    let p = EventCameraParams {
+        log_texture: false,
         ..Default::default()
     };
     let (mut probe, u) = spinning_with(CameraChoice::Events, p.clone());
