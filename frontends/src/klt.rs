@@ -909,6 +909,9 @@ pub struct WarpedParams {
     /// Compute [`LkResult::err`] (OpenCV's mean absolute residual, one more pass over the
     /// level-0 window); `false` leaves it 0 (the final window check still runs).
     pub final_error: bool,
+    /// Step-size threshold on the levels above 0 (their pixels); `None`: `epsilon`. A coarse
+    /// level only seeds the next one, which refines it, so it need not converge as tightly.
+    pub coarse_epsilon: Option<f64>,
 }
 
 impl Default for WarpedParams {
@@ -921,6 +924,7 @@ impl Default for WarpedParams {
             epsilon: 0.01,
             min_eig_threshold: 1e-4,
             final_error: true,
+            coarse_epsilon: None,
         }
     }
 }
@@ -997,6 +1001,10 @@ fn track_warped_impl(
     let wmax = params.max_window().min(prev.pad).min(next.pad).max(3);
     let mut s = Scratch::new(wmax);
     let eps = params.epsilon.clamp(0.0, 10.0);
+    let coarse_eps = params
+        .coarse_epsilon
+        .unwrap_or(params.epsilon)
+        .clamp(0.0, 10.0);
     let mut out = Vec::with_capacity(seeds.len());
     for seed in seeds {
         let a = seed.affine;
@@ -1066,7 +1074,11 @@ fn track_warped_impl(
                     level,
                     win,
                     max_iters: params.max_iters.min(100),
-                    eps2: eps * eps,
+                    eps2: if level > 0 {
+                        coarse_eps * coarse_eps
+                    } else {
+                        eps * eps
+                    },
                     min_eig: params.min_eig_threshold,
                     final_error: params.final_error,
                 },
@@ -1408,6 +1420,34 @@ mod tests {
         for (a, b) in on.iter().zip(&off) {
             assert_eq!((a.pos, a.ok, 0.0), (b.pos, b.ok, b.err));
         }
+    }
+
+    #[test]
+    fn coarse_epsilon_only_loosens_the_coarse_levels() {
+        let i0 = texture(200, 160, (0.0, 0.0), 0.0);
+        let i1 = texture(200, 160, (1.5, -0.7), 0.3);
+        let p0 = KltPyramid::new_warped(&i0, 1, 24);
+        let p1 = KltPyramid::new(&i1, 1, 24, false);
+        let seeds = random_seeds(300, 200.0, 160.0, 14);
+        let run = |c: Option<f64>| {
+            let params = WarpedParams {
+                coarse_epsilon: c,
+                ..WarpedParams::default()
+            };
+            track_warped(&p0, &p1, &seeds, &params)
+        };
+        let (none, same, loose) = (run(None), run(Some(0.01)), run(Some(0.05)));
+        assert_eq!(none, same);
+        assert_ne!(none, loose);
+        let mut d: Vec<f32> = none
+            .iter()
+            .zip(&loose)
+            .filter(|(a, b)| a.ok && b.ok)
+            .map(|(a, b)| (a.pos[0] - b.pos[0]).hypot(a.pos[1] - b.pos[1]))
+            .collect();
+        assert!(d.len() > 100);
+        d.sort_by(f32::total_cmp);
+        assert!(d[d.len() / 2] < 0.01, "median change {}", d[d.len() / 2]);
     }
 
     #[test]

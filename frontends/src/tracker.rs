@@ -35,7 +35,8 @@ pub struct TrackerParams {
     pub fast_threshold: u8,
     /// Bucketing grid and feature cap (paper: 100 features).
     pub bucket: BucketParams,
-    /// KLT windows and pyramid (paper: 2 levels, 24 and 16 px).
+    /// KLT windows and pyramid (paper: 2 levels, 24 and 16 px; 30 iterations, 0.01 px steps
+    /// on level 0 and 0.05 px on level 1).
     pub klt: WarpedParams,
     /// Forward-backward round-trip tolerance (px).
     pub fb_threshold_px: f64,
@@ -64,7 +65,13 @@ impl Default for TrackerParams {
         TrackerParams {
             fast_threshold: 18,
             bucket: BucketParams::default(),
-            klt: WarpedParams::default(),
+            // Levels above 0 stop at 0.05 px steps (0.1 px of level 0, which refines them to
+            // `epsilon` 0.01 px): ~4 % of `tracker_spin_22rad_s`; synthetic 20 rad/s median
+            // error 0.075 -> 0.074 px frames, 0.150 -> 0.153 px events, same survival.
+            klt: WarpedParams {
+                coarse_epsilon: Some(0.05),
+                ..WarpedParams::default()
+            },
             fb_threshold_px: 0.5,
             fb_epsilon_px: 0.05,
             backward: BackwardPass::default(),
