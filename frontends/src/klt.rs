@@ -58,9 +58,11 @@
 //! `klt_100_warped_rot25deg_templates` (no iterations) took ~650 us of the ~915 us of
 //! `klt_100_warped_rot25deg` on the AMD EPYC (Zen 1) CI host with the gradient-warping
 //! template (168 instructions per 8 samples by `llvm-mca`; six bit-identical variants were no
-//! faster). The warped patch takes ~430 us of ~715 us. On Zen 1 the patch's 2 x 2 pixel reads
-//! cost the same by two gathers or by 16 scalar loads; gathers are kept (fewer instructions,
-//! faster on later CPUs).
+//! faster). The warped patch takes ~345 us of ~640 us (with the row pairs of
+//! [`KltPyramid::new_warped`]; ~430 us with two gathers per 8 samples from a pyramid without
+//! them). On Zen 1 the patch's 2 x 2 pixel reads cost the same by two gathers or by 16 scalar
+//! loads; gathers are kept (fewer instructions, faster on later CPUs). See the crate's
+//! README.md for the figures.
 
 use crate::pyramid::{KltLevel, KltPyramid, Padded};
 
