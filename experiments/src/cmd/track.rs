@@ -53,6 +53,13 @@ pub fn run(args: TrackArgs) -> Result<()> {
             i1.height()
         );
     }
+    let side = i0.width().min(i0.height());
+    if args.window > side {
+        bail!(
+            "ftq track: --window {} is larger than the images' smaller side ({side} px)",
+            args.window
+        );
+    }
     let pts = read_points_csv(&args.points)
         .with_context(|| format!("ftq track: reading points {}", args.points.display()))?;
     let p0 = KltPyramid::new(&i0, args.max_level, args.window, true);
@@ -90,4 +97,36 @@ pub fn run(args: TrackArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(dir: &std::path::Path, window: usize) -> TrackArgs {
+        let img = GrayImage::from_fn(40, 30, |x, y| ((x * 7 + y * 13) % 256) as u8);
+        let (a, b) = (dir.join("a.png"), dir.join("b.png"));
+        img.save_png(&a).unwrap();
+        img.save_png(&b).unwrap();
+        let pts = dir.join("pts.csv");
+        std::fs::write(&pts, "x,y\n20,15\n").unwrap();
+        TrackArgs {
+            image0: a,
+            image1: b,
+            points: pts,
+            window,
+            max_level: 1,
+            csv: true,
+        }
+    }
+
+    #[test]
+    fn a_window_larger_than_the_image_is_an_error_not_an_abort() {
+        let dir = std::env::temp_dir().join(format!("ftq-track-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let err = run(args(&dir, 100_000)).unwrap_err().to_string();
+        assert!(err.contains("--window 100000 is larger"), "{err}");
+        assert!(run(args(&dir, 9)).is_ok());
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
