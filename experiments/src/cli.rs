@@ -63,12 +63,12 @@ pub fn main() -> Result<()> {
 }
 
 /// The main job (`cargo run --release`): the paper's Fig. 8 flight, a damaged quadrotor flying
-/// the 9-setpoint square with the frame camera at 500 lux and onboard state estimation (the
-/// event camera's simulation is too slow for the job's budget: `ftq fly --camera events`).
+/// the 9-setpoint square with the event camera at 500 lux and onboard state estimation (the
+/// frame camera: `ftq fly --camera frames`).
 fn main_job() -> Result<()> {
     println!(
         "ftq main job: take off on four rotors, initialize VIO in hover, lose rotor 2 at {} s, \
-         fly the 9-setpoint square; frame camera at 500 lux, NDI, onboard estimation \
+         fly the 9-setpoint square; event camera at 500 lux, NDI, onboard estimation \
          (other runs: `ftq fly --help`, `ftq --help`)",
         crate::scenarios::FAILURE_T_S
     );

@@ -1,5 +1,5 @@
 //! `ftq fly`: one damaged-quadrotor flight in closed loop; also the main job (`cargo run
-//! --release` with no subcommand flies the square with the frame camera at 500 lux).
+//! --release` with no subcommand flies the square with the event camera at 500 lux).
 //!
 //! Writes into `--out DIR`: `log.mcap` (every sensor message, truth, estimates, commands),
 //! `summary.json`, `trajectory.csv` (truth, reference, estimate at the control rate),
@@ -67,6 +67,10 @@ pub struct FlyArgs {
     /// Scene illuminance (lux) (default: the scenario's).
     #[arg(long)]
     pub lux: Option<f64>,
+    /// Event camera: largest image motion between two samples of the simulation, px (default:
+    /// the scenario's, 1 px; 2 px changes the event count by about 2 %, see ftq-sim).
+    #[arg(long)]
+    pub event_max_px_per_sample: Option<f64>,
     #[arg(long, value_enum, default_value = "ndi")]
     pub controller: ControllerArg,
     /// Reference through setpoint steps (RMSE is always to the stepped setpoints).
@@ -92,14 +96,16 @@ pub struct FlyArgs {
 }
 
 impl FlyArgs {
-    /// The main job: the square with the frame camera at 500 lux, onboard estimation. (The
-    /// issue asks for the event camera; its simulation runs at about 0.01x real time during the
-    /// 20 rad/s spin, far beyond the job's 2-minute budget: `ftq fly --camera events`.)
+    /// The main job: the square with the event camera at 500 lux, onboard estimation. The
+    /// event simulation samples at 2 px of image motion (about 0.6x real time during the
+    /// 20 rad/s spin on two idle cores, against 0.45x at the default 1 px; the event count
+    /// differs by about 2 %), so the ~55 s flight fits the job's 2-minute budget.
     pub fn main_job() -> Self {
         FlyArgs {
             scenario: "square".into(),
-            camera: Some(CameraArg::Frames),
+            camera: Some(CameraArg::Events),
             lux: Some(500.0),
+            event_max_px_per_sample: Some(2.0),
             controller: ControllerArg::Ndi,
             reference: ReferenceArg::Sigmoid,
             estimator: EstimatorMode::Onboard,
@@ -115,7 +121,8 @@ impl FlyArgs {
 /// Build the flight options from the arguments.
 pub fn options(a: &FlyArgs) -> Result<(FlightOptions, PathBuf)> {
     let sc = scenarios::load(&a.scenario)?;
-    let sc = scenarios::with_overrides(sc, a.camera.map(Into::into), a.lux, a.seed)?;
+    let mut sc = scenarios::with_overrides(sc, a.camera.map(Into::into), a.lux, a.seed)?;
+    crate::exps::common::set_event_sampling(&mut sc, a.event_max_px_per_sample)?;
     let out = a.out.clone().unwrap_or_else(|| {
         PathBuf::from("results/fly").join(format!(
             "{}-{}-{}lux",
