@@ -146,7 +146,9 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         "yaw_err_deg": score.map(|s| s.yaw_err_deg),
         "yaw_err_max_deg": score.map(|s| s.yaw_err_max_deg),
         "tilt_err_deg": score.map(|s| s.tilt_err_deg),
-        "frames": rep.stats.frames,
+        // Frame times the VIO processed: camera images, or event frames on the event front-end.
+        "frames": rep.vio_timings.map_or(rep.stats.frames, |t| t.frames),
+        "images": rep.stats.frames,
         "event_packets": rep.stats.event_packets,
         "vio_poses": rep.stats.vio_poses,
         "tracking_losses": rep.stats.tracking_losses,
