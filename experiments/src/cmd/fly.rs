@@ -147,10 +147,7 @@ pub fn options(a: &FlyArgs) -> Result<(FlightOptions, PathBuf)> {
     };
     o.estimator = a.estimator;
     if let Some(p) = &a.estimator_config {
-        let text = std::fs::read_to_string(p)
-            .with_context(|| format!("reading estimator config {}", p.display()))?;
-        o.estimator_config = ftq_estimator::EstimatorConfig::from_toml_str(&text)
-            .with_context(|| format!("estimator config {}", p.display()))?;
+        o.estimator_config = crate::cmd::replay::load_config(p)?;
     }
     if !a.no_log {
         o.log_path = Some(out.join("log.mcap"));

@@ -73,7 +73,7 @@ pub fn load_log(path: &Path) -> Result<Streams> {
 /// An estimator configuration file (TOML, or JSON by its extension). Whether it sets the range
 /// mount `height.p_rinb` is recorded in the configuration (`height.p_rinb_set`):
 /// `ftq_estimator::build_estimator` then keeps it instead of the log's mount.
-fn load_config(path: &Path) -> Result<EstimatorConfig> {
+pub fn load_config(path: &Path) -> Result<EstimatorConfig> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let cfg = if path.extension().is_some_and(|e| e == "json") {

@@ -69,6 +69,10 @@ pub struct Table1 {
     /// by about 2 % (`ftq sim-check`); it is the same at every illuminance.
     #[arg(long)]
     pub event_max_px_per_sample: Option<f64>,
+    /// Estimator configuration for every flight (TOML or JSON; unknown keys are errors), e.g.
+    /// `[vio] backend = "smoother"`; the cell's events per frame still apply.
+    #[arg(long)]
+    pub estimator_config: Option<std::path::PathBuf>,
 }
 
 impl Default for Table1 {
@@ -78,6 +82,7 @@ impl Default for Table1 {
             hold_s: 20.0,
             keep_logs: false,
             event_max_px_per_sample: None,
+            estimator_config: None,
         }
     }
 }
@@ -122,6 +127,9 @@ impl Experiment for Table1 {
         set_event_sampling(&mut sc, self.event_max_px_per_sample)?;
         let mut o = FlightOptions::new(sc);
         o.estimator = EstimatorMode::Onboard;
+        if let Some(p) = &self.estimator_config {
+            o.estimator_config = crate::cmd::replay::load_config(p)?;
+        }
         o.estimator_config.vio.events_per_frame = c.events_per_frame;
         fly_cell(
             o,
