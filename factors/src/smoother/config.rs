@@ -8,7 +8,7 @@ use crate::imu::PreintegrationParams;
 use crate::imu::factor::ReintegrationThresholds;
 
 /// Top-level smoother configuration (TOML / JSON via serde).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SmootherConfig {
     pub window: WindowConfig,
@@ -24,6 +24,51 @@ pub struct SmootherConfig {
     /// What happens to the oldest keyframe's state when it leaves the window. Default `drop`
     /// (the paper).
     pub marginalization: Marginalization,
+    /// When the window is optimized. Default `every_frame`.
+    pub solve: SolveSchedule,
+    /// With `solve = "keyframes"`: at most this many frames in a row are left unsolved; the
+    /// next one is solved even when it is not a keyframe. Default 4 (at least every 5th frame).
+    pub max_unsolved_frames: usize,
+}
+
+impl Default for SmootherConfig {
+    fn default() -> Self {
+        SmootherConfig {
+            window: WindowConfig::default(),
+            keyframe: KeyframeConfig::default(),
+            solver: SolverConfig::default(),
+            imu: ImuConfig::default(),
+            reprojection: ReprojectionConfig::default(),
+            range_factor: RangeFactorConfig::default(),
+            fixation: FixationConfig::default(),
+            attitude_prior: AttitudePriorConfig::default(),
+            initial_prior: InitialPriorConfig::default(),
+            landmarks: LandmarkConfig::default(),
+            marginalization: Marginalization::default(),
+            solve: SolveSchedule::default(),
+            max_unsolved_frames: 4,
+        }
+    }
+}
+
+/// Which frames trigger a window optimization.
+///
+/// A solve costs the window size x iterations x residuals (~1 ms for 10 keyframes and ~700
+/// reprojection residuals); a non-keyframe adds little information that the next keyframe's
+/// solve would not also use (it stays in the window as a recent frame and is refined then).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SolveSchedule {
+    /// Optimize the window at every frame.
+    #[default]
+    EveryFrame,
+    /// Optimize only when the new frame is a keyframe, or when
+    /// [`SmootherConfig::max_unsolved_frames`] frames in a row were left unsolved. An unsolved
+    /// frame is still added to the window (landmarks initialized, IMU segment kept); its
+    /// estimate is the IMU prediction from the previous frame ([`FrameEstimate::solved`] is
+    /// false), which the caller may refine by a motion-only solve against
+    /// [`Smoother::solved_landmarks`](super::Smoother::solved_landmarks).
+    Keyframes,
 }
 
 /// Window size.

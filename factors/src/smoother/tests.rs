@@ -171,6 +171,71 @@ fn config_round_trip_and_unknown_keys() {
 }
 
 #[test]
+fn solve_schedule_parses_and_unknown_values_are_errors() {
+    let cfg: SmootherConfig = toml::from_str("solve = \"keyframes\"\n").unwrap();
+    assert_eq!(cfg.solve, SolveSchedule::Keyframes);
+    assert_eq!(cfg.max_unsolved_frames, 4);
+    assert_eq!(SmootherConfig::default().solve, SolveSchedule::EveryFrame);
+    let e = toml::from_str::<SmootherConfig>("solve = \"often\"\n").unwrap_err();
+    assert!(e.to_string().contains("often"), "{e}");
+}
+
+/// With `solve = "keyframes"` only keyframes (and every `max_unsolved_frames + 1`-th frame) are
+/// solved; the frames in between carry the IMU prediction, which stays close to the truth,
+/// and the run is about as accurate as solving every frame.
+#[test]
+fn keyframe_schedule_solves_only_keyframes() {
+    let data = scenario(4.0);
+    let (camera, ext) = reference_camera();
+    let cfg = SmootherConfig {
+        solve: SolveSchedule::Keyframes,
+        max_unsolved_frames: 3,
+        ..SmootherConfig::default()
+    };
+    let first = &data.frames[0];
+    let mut sm = Smoother::new(cfg, camera.clone(), ext, first.truth, ImuBias::default()).unwrap();
+    let mut init = ground_plane_initializer(camera, ext);
+    let (mut n_solved, mut n_unsolved, mut run_len, mut se_u) = (0, 0, 0usize, 0.0);
+    for f in &data.frames {
+        let est = sm.add_frame(&f.input(), &mut init).unwrap();
+        if est.solved {
+            n_solved += 1;
+            run_len = 0;
+        } else {
+            assert!(!est.keyframe && est.summary.is_none() && est.range_factors == 0);
+            assert!(est.time_solve.is_zero());
+            n_unsolved += 1;
+            run_len += 1;
+            assert!(run_len <= 3, "{run_len} unsolved frames in a row");
+            se_u += (est.state.p_BinW - f.truth.p_BinW).norm_squared();
+        }
+    }
+    assert!(sm.solved_landmarks().count() > 10);
+    let rms_u = (se_u / n_unsolved.max(1) as f64).sqrt();
+    let every = run(&data, SmootherConfig::default());
+    let sched = run(
+        &data,
+        SmootherConfig {
+            solve: SolveSchedule::Keyframes,
+            max_unsolved_frames: 3,
+            ..SmootherConfig::default()
+        },
+    );
+    eprintln!(
+        "solved {n_solved}, unsolved {n_unsolved}, unsolved rms {rms_u:.4} m; every frame rmse {:.4}, keyframes {:.4}",
+        every.rmse, sched.rmse
+    );
+    assert!(n_unsolved > 0 && n_solved > 0);
+    assert!(rms_u < 0.05, "unsolved rms {rms_u}");
+    assert!(
+        sched.rmse < 1.5 * every.rmse + 0.01,
+        "{} vs {}",
+        sched.rmse,
+        every.rmse
+    );
+}
+
+#[test]
 fn bad_input_is_an_error() {
     let data = scenario(0.1);
     let (camera, ext) = reference_camera();

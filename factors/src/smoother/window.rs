@@ -84,6 +84,11 @@ pub struct FrameEstimate {
     pub state: NavState,
     pub bias: ImuBias,
     pub keyframe: bool,
+    /// Whether the window was optimized at this frame (always with
+    /// [`SolveSchedule::EveryFrame`]). When false, `state` is the IMU prediction from the
+    /// previous frame, `landmarks` / `reprojection_factors` count this frame's observations of
+    /// [`Smoother::solved_landmarks`], `range_factors` is 0 and there are no summaries.
+    pub solved: bool,
     /// Frames and landmarks in the optimization, and reprojection / range residual counts.
     pub frames: usize,
     pub landmarks: usize,
@@ -225,6 +230,8 @@ pub struct Smoother<C: Camera + 'static> {
     anchor: Option<(u64, Vector3<f64>, nalgebra::Matrix3<f64>)>,
     prior: Option<LinearPrior>,
     last_imu: Option<ImuSample>,
+    /// Frames added in a row without a solve ([`SolveSchedule::Keyframes`]).
+    unsolved: usize,
     /// Buffers of the fast backend, kept across updates.
     workspace: FastWorkspace,
 }
@@ -297,6 +304,7 @@ impl<C: Camera + 'static> Smoother<C> {
             anchor: None,
             prior: None,
             last_imu: None,
+            unsolved: 0,
             workspace: FastWorkspace::default(),
         })
     }
@@ -319,6 +327,17 @@ impl<C: Camera + 'static> Smoother<C> {
     /// Landmark estimates currently kept (track id, world position).
     pub fn landmarks(&self) -> impl Iterator<Item = (u64, &Vector3<f64>)> {
         self.landmarks.iter().map(|(k, l)| (*k, &l.p))
+    }
+
+    /// Landmarks that were in the last window optimization (track id, world position): those
+    /// seen in at least [`LandmarkConfig::min_observations`] window frames then, at their
+    /// solved positions. Landmarks initialized since (unsolved, from a predicted state) are not
+    /// included.
+    pub fn solved_landmarks(&self) -> impl Iterator<Item = (u64, &Vector3<f64>)> {
+        self.landmarks
+            .iter()
+            .filter(|(_, l)| l.slot != usize::MAX)
+            .map(|(k, l)| (*k, &l.p))
     }
 
     /// States of the frames in the window, oldest first: (time, state, bias, keyframe).
@@ -437,8 +456,38 @@ impl<C: Camera + 'static> Smoother<C> {
                 seg.reintegrate(b);
             }
         }
-        // 5. Solve.
+        // 5. Solve (or, on a non-keyframe with `solve = "keyframes"`, keep the prediction).
         let t_solve = std::time::Instant::now();
+        let newest = self.frames.back().expect("frame just added");
+        let skip = self.config.solve == SolveSchedule::Keyframes
+            && !newest.keyframe
+            && self.frames.len() > 1
+            && self.unsolved < self.config.max_unsolved_frames;
+        if skip {
+            self.unsolved += 1;
+            let n = newest
+                .obs
+                .iter()
+                .filter(|(id, _)| self.landmarks.get(id).is_some_and(|l| l.slot != usize::MAX))
+                .count();
+            return Ok(FrameEstimate {
+                t_ns: newest.t_ns,
+                state: newest.state,
+                bias: newest.bias,
+                keyframe: false,
+                solved: false,
+                frames: self.frames.len(),
+                landmarks: n,
+                reprojection_factors: n,
+                range_factors: 0,
+                summary: None,
+                fast_summary: None,
+                time_prepare: t_solve - t_start,
+                time_solve: std::time::Duration::ZERO,
+                time_post: std::time::Duration::ZERO,
+            });
+        }
+        self.unsolved = 0;
         let (summary, fast_summary, counts, pixel_errors) = self.solve()?;
         let t_post = std::time::Instant::now();
         self.cull(pixel_errors.as_deref());
@@ -448,6 +497,7 @@ impl<C: Camera + 'static> Smoother<C> {
             state: newest.state,
             bias: newest.bias,
             keyframe: newest.keyframe,
+            solved: true,
             frames: self.frames.len(),
             landmarks: counts.0,
             reprojection_factors: counts.1,
