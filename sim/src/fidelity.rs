@@ -52,8 +52,19 @@ pub struct BlurCheck {
     pub motion_px: f64,
 }
 
-/// Blur length of a rendered frame against `omega R T` (see the module docs).
+/// Blur length of a rendered frame against `omega R T` (see the module docs), with the default
+/// frame camera.
 pub fn blur_check(omega: f64, exposure_s: f64, radius_m: f64) -> Result<BlurCheck, SimError> {
+    blur_check_with(&FrameCameraParams::default(), omega, exposure_s, radius_m)
+}
+
+/// [`blur_check`] with the frame-camera parameters `base` (exposure fixed at `exposure_s`).
+pub fn blur_check_with(
+    base: &FrameCameraParams,
+    omega: f64,
+    exposure_s: f64,
+    radius_m: f64,
+) -> Result<BlurCheck, SimError> {
     let n = 1024;
     let texel = 0.004;
     let axis: (f64, f64) = (0.3, -0.2);
@@ -71,7 +82,7 @@ pub fn blur_check(omega: f64, exposure_s: f64, radius_m: f64) -> Result<BlurChec
     let p = FrameCameraParams {
         auto_exposure: false,
         fixed_exposure_s: exposure_s,
-        ..Default::default()
+        ..base.clone()
     };
     p.validate()?;
     let mut cam = FrameCamera::new(&reference_frame_camera(), p, Rng::new(1))?;

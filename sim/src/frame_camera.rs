@@ -17,8 +17,19 @@
 //!   corners) for the whole image (the reference).
 //!
 //! Each instant is rendered by ray / ground intersection through the bearing table
-//! ([`crate::render`]) with a mip-mapped texture read at the pixel's mid-exposure footprint;
-//! runs of eight pixels of a tile row go through all their instants together
+//! ([`crate::render`]) with a mip-mapped texture read at the pixel's mid-exposure footprint:
+//! trilinear (the two nearest levels blended) in tiles of one sample, bilinear from the one
+//! level nearest to the footprint in tiles of two or more samples (`Batch::set_nearest`'s rule,
+//! as the event camera; at most half a level finer or coarser; `blur_trilinear = true` blends
+//! there too). A blurred tile averages at least one sample per pixel of motion, which hides
+//! the level step; half the texel reads. Measured against the trilinear reads
+//! (`examples/blur_filter_check.rs`, 22 rad/s yaw at 2 m, exposures 2 / 5 / 11 ms at the
+//! illuminances whose auto-exposure picks them): mean absolute reflectance difference 0.19 /
+//! 0.13 / 0.09 % of the mean, 0.17 / 0.12 / 0.09 DN (same noise draws), mean DN 102.96 ->
+//! 102.94; blur check +1.16 % (20 rad/s, 11 ms; trilinear +1.15 %), +1.96 % (10 rad/s, 8 ms;
+//! +2.45 %), +3.96 % (22 rad/s, 2 ms; +5.50 %). Static and hover frames are unchanged bit for
+//! bit (tested), so are the illuminance table's exposure, gain, mean DN and SNR. Runs of eight
+//! pixels of a tile row go through all their instants together
 //! ([`crate::batch`], vectorized, the same sums as one pixel at a time).
 //!
 //! # Radiometry and noise
@@ -61,6 +72,7 @@
 
 use crate::batch::{Batch, LANES, TexView, blur_sum, blur_sum_lods, lods};
 use crate::error::{SimError, invalid, non_negative, positive};
+use crate::fastmath::floor_i;
 use crate::normal::fill_normals;
 use crate::render::{CameraGeometry, PoseHistory, RayPose, Sampling, TileGrid};
 use crate::world::World;
@@ -117,6 +129,10 @@ pub struct FrameCameraParams {
     pub sampling: Sampling,
     /// Tile side (px) of the adaptive blur sampling.
     pub tile_px: usize,
+    /// Blend the two nearest mip levels (trilinear) in blurred tiles too; the default reads the
+    /// nearest level only in tiles of two or more blur samples (half the texel reads; tiles of
+    /// one sample, e.g. the whole hover frame, are trilinear either way; see the module docs).
+    pub blur_trilinear: bool,
 }
 
 impl Default for FrameCameraParams {
@@ -143,6 +159,7 @@ impl Default for FrameCameraParams {
             max_blur_samples: 256,
             sampling: Sampling::Adaptive,
             tile_px: 16,
+            blur_trilinear: false,
         }
     }
 }
@@ -352,6 +369,7 @@ impl FrameCamera {
         let grid = &self.tiles;
         let view = TexView::new(tex);
         let ts = grid.tile_px;
+        let blur_trilinear = self.params.blur_trilinear;
         out.par_chunks_mut(ts * w)
             .enumerate()
             .for_each(|(j, rows)| {
@@ -359,6 +377,9 @@ impl FrameCamera {
                     let (x0, y0, tw, th) = grid.rect(geom, i, j);
                     let poses = &pose_sets[needs[j * grid.ntx + i]];
                     let inv = 1.0 / poses.len() as f32;
+                    // Blurred tiles read the nearest mip level (`Batch::set_nearest`'s rule),
+                    // unless `blur_trilinear`.
+                    let nearest = poses.len() >= 2 && !blur_trilinear;
                     for y in y0..y0 + th {
                         // The levels of detail of the tile's row first (independent runs of
                         // divisions, which the core overlaps), then runs of up to eight pixels
@@ -373,6 +394,11 @@ impl FrameCamera {
                                 &geom.pixel_angle[k..k + nl],
                                 &pose_lod,
                             );
+                            if nearest {
+                                for l in r.iter_mut() {
+                                    *l = floor_i(*l + 0.5).max(0) as f32;
+                                }
+                            }
                         }
                         let mut x = x0;
                         while x < x0 + tw {
@@ -559,6 +585,34 @@ mod tests {
             .sum::<f64>()
             / u.len() as f64;
         assert!(mad_static > 5.0 * mad, "{mad_static} vs {mad}");
+    }
+
+    #[test]
+    fn nearest_level_blur_stays_close_to_the_trilinear_one() {
+        let tex = Texture::procedural(2, 512, 0.01, 0.16).unwrap();
+        let world = World::new(tex, 500.0).unwrap();
+        let render = |blur_trilinear, yaw_rate| {
+            let p = FrameCameraParams {
+                blur_trilinear,
+                ..Default::default()
+            };
+            let mut cam = FrameCamera::new(&reference_frame_camera(), p, Rng::new(1)).unwrap();
+            cam.render_reflectance(60_000_000, 0.004, &hover_history(yaw_rate), &world)
+                .unwrap()
+                .0
+        };
+        let (a, b) = (render(false, 22.0), render(true, 22.0));
+        assert_ne!(a, b, "the option changes the blurred reads");
+        let mean = b.iter().map(|&v| v as f64).sum::<f64>() / b.len() as f64;
+        let mad = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs() as f64)
+            .sum::<f64>()
+            / b.len() as f64;
+        assert!(mad < 0.005 * mean, "mean |diff| {mad} vs mean {mean}");
+        // Unblurred frames (one sample everywhere) are trilinear either way.
+        assert_eq!(render(false, 0.0), render(true, 0.0));
     }
 
     #[test]
