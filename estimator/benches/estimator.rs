@@ -14,6 +14,9 @@
 //! Divan then times:
 //! - `replay::{frames,events}_{ground_pose,smoother}`: whole replays, default configuration
 //!   (the paper's front-end settings) with `vio.backend` set;
+//! - `replay::frames_smoother_every_frame`: the smoother solved at every frame
+//!   (`vio.smoother.solve = "every_frame"`; the default solves only at keyframes, motion-only
+//!   poses in between): the baseline of `frames_smoother`, same run;
 //! - `replay::frames_fast_profile`: `configs/fast.toml` (cheaper KLT), `ground_pose`;
 //! - `replay::frames_smoother_3_iterations`: the smoother with ftq-factors' own per-frame
 //!   settings (3 dogleg iterations, 3 recent frames, a range residual per observation), the
@@ -107,6 +110,12 @@ fn factors_smoother_settings(cfg: &mut EstimatorConfig) {
     cfg.vio.smoother.range_factor.max_landmarks_per_frame = f.range_factor.max_landmarks_per_frame;
 }
 
+/// The smoother solved at every frame (`vio.smoother.solve = "every_frame"`, the estimator's
+/// setting before 2026-12-14; now it solves only at keyframes, motion-only poses in between).
+fn every_frame_schedule(cfg: &mut EstimatorConfig) {
+    cfg.vio.smoother.solve = ftq_factors::smoother::SolveSchedule::EveryFrame;
+}
+
 fn config(frontend: FrontendKind, backend: BackendKind, fast: bool, vio: bool) -> EstimatorConfig {
     let mut cfg = if fast {
         EstimatorConfig::from_toml_str(include_str!("../configs/fast.toml")).unwrap()
@@ -192,6 +201,11 @@ fn main() {
         &base,
         ", ftq-factors' per-frame settings (3 iterations, 3 recent frames)",
     );
+    for frontend in [FrontendKind::Frames, FrontendKind::Events] {
+        let mut ef = config(frontend, BackendKind::Smoother, false, true);
+        every_frame_schedule(&mut ef);
+        report_cfg(&ef, ", solve = \"every_frame\"");
+    }
     eprintln!();
     divan::main();
 }
@@ -217,6 +231,13 @@ mod replay {
     fn frames_smoother_3_iterations() -> f64 {
         let mut cfg = config(FrontendKind::Frames, BackendKind::Smoother, false, true);
         factors_smoother_settings(&mut cfg);
+        run(&cfg).0.wall_s
+    }
+
+    #[divan::bench(sample_count = 3, sample_size = 1)]
+    fn frames_smoother_every_frame() -> f64 {
+        let mut cfg = config(FrontendKind::Frames, BackendKind::Smoother, false, true);
+        every_frame_schedule(&mut cfg);
         run(&cfg).0.wall_s
     }
 

@@ -226,4 +226,34 @@ mod tests {
             .unwrap_err();
         assert!(e.to_string().contains("vio.smoother"), "{e}");
     }
+
+    #[test]
+    fn smoother_solve_schedule_and_unsolved_pose_parse() {
+        use crate::pipeline::UnsolvedPose;
+        use ftq_factors::smoother::SolveSchedule;
+        let d = EstimatorConfig::default();
+        assert_eq!(d.vio.smoother.solve, SolveSchedule::Keyframes);
+        assert_eq!(d.vio.unsolved_pose, UnsolvedPose::MotionOnly);
+        let c = EstimatorConfig::from_toml_str(
+            "[vio]\nbackend = \"smoother\"\nunsolved_pose = \"prediction\"\n\
+             [vio.smoother]\nsolve = \"every_frame\"\nmax_unsolved_frames = 2\n",
+        )
+        .unwrap();
+        assert_eq!(c.vio.smoother.solve, SolveSchedule::EveryFrame);
+        assert_eq!(c.vio.smoother.max_unsolved_frames, 2);
+        assert_eq!(c.vio.unsolved_pose, UnsolvedPose::Prediction);
+        // the rest of the smoother table keeps the estimator's defaults
+        assert_eq!(
+            c.vio.smoother.solver,
+            crate::pipeline::default_smoother_config().solver
+        );
+        for (bad, word) in [
+            ("[vio.smoother]\nsolve = \"sometimes\"\n", "sometimes"),
+            ("[vio]\nunsolved_pose = \"guess\"\n", "guess"),
+            ("[vio.smoother]\nsolve = 3\n", "vio.smoother"),
+        ] {
+            let e = EstimatorConfig::from_toml_str(bad).unwrap_err().to_string();
+            assert!(e.contains(word), "{bad}: {e}");
+        }
+    }
 }

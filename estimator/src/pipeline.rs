@@ -92,6 +92,21 @@ pub enum BackendKind {
     Smoother,
 }
 
+/// The pose the `smoother` back-end reports for a frame it adds without a window solve
+/// (`vio.smoother.solve = "keyframes"`, non-keyframes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum UnsolvedPose {
+    /// Motion-only Gauss-Newton (the `ground_pose` solve: position + yaw, Huber, outliers
+    /// removed) against the smoother's solved landmarks, seeded from the smoother's IMU
+    /// prediction of the frame (its roll / pitch and world, so that pose and map agree).
+    #[default]
+    MotionOnly,
+    /// The smoother's IMU prediction from the previous frame, unchanged (no vision; needs
+    /// `vio.min_inliers` observations of solved landmarks to count as tracked).
+    Prediction,
+}
+
 /// VIO pipeline configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -103,6 +118,9 @@ pub struct VioConfig {
     /// the estimator's defaults ([`default_smoother_config`]), not ftq-factors' own.
     #[serde(deserialize_with = "smoother_over_defaults")]
     pub smoother: ftq_factors::smoother::SmootherConfig,
+    /// With `backend = "smoother"` and `vio.smoother.solve = "keyframes"`: the pose of a frame
+    /// the smoother adds without solving its window. Default `motion_only`.
+    pub unsolved_pose: UnsolvedPose,
     /// Run the VIO at all (off: attitude from the CF, height from range, horizontal dead
     /// reckoning only).
     pub enabled: bool,
@@ -161,6 +179,7 @@ impl Default for VioConfig {
         VioConfig {
             backend: BackendKind::GroundPose,
             smoother: default_smoother_config(),
+            unsolved_pose: UnsolvedPose::MotionOnly,
             enabled: true,
             frontend: FrontendKind::Frames,
             max_failed_frames: 5,
@@ -197,9 +216,19 @@ impl Default for VioConfig {
 /// - `window.recent_frames = 1` (3): one non-keyframe besides the keyframes (the newest frame);
 /// - `range_factor.max_landmarks_per_frame = 10` (all, ~75): a frame's one range reading enters
 ///   as 10 range-height residuals instead of one per observed landmark: the same height
-///   constraint, counted fewer times (lower ATE on both frame logs).
+///   constraint, counted fewer times (lower ATE on both frame logs);
+/// - `solve = "keyframes"` (`every_frame`): the window is solved only when the new frame is a
+///   keyframe (38 % of the frames on the square logs) or after 4 unsolved frames; the frames
+///   in between get the motion-only pose of [`UnsolvedPose`] (`vio.unsolved_pose`). On the
+///   four square logs and the 30 s spinning hover this was as accurate or more (ATE 0.061 /
+///   0.086 / 0.038 / 0.039 / 0.0088 m against 0.061 / 0.090 / 0.055 / 0.055 / 0.0122 m) at
+///   0.3-0.46 instead of 1.0-1.35 ms on-CPU per frame (estimator README, "Solving at
+///   keyframes").
 pub fn default_smoother_config() -> ftq_factors::smoother::SmootherConfig {
-    let mut c = ftq_factors::smoother::SmootherConfig::default();
+    let mut c = ftq_factors::smoother::SmootherConfig {
+        solve: ftq_factors::smoother::SolveSchedule::Keyframes,
+        ..Default::default()
+    };
     c.solver.max_iterations = 2;
     c.window.recent_frames = 1;
     c.range_factor.max_landmarks_per_frame = 10;
@@ -988,6 +1017,39 @@ impl VioPipeline {
             .as_mut()
             .map(|sm| sm.add_frame(&input, &mut initializer));
         self.timings.smoother_s += lap.split();
+        if let Some(Ok(est)) = &res
+            && !est.solved
+        {
+            self.timings.smoother_prepare_s += est.time_prepare.as_secs_f64();
+            self.timings.smoother_work.unsolved += 1;
+            let st = est.state;
+            let pred = StateEstimate {
+                p_BinW: st.p_BinW - st.R_WB * self.d_ba,
+                q_WB: UnitQuaternion::from_matrix(&st.R_WB),
+                ..*prior
+            };
+            let out = match self.cfg.unsolved_pose {
+                UnsolvedPose::MotionOnly => self.motion_only_pose(obs, &pred, sc),
+                UnsolvedPose::Prediction => {
+                    (est.landmarks >= self.cfg.min_inliers).then_some(VioPose {
+                        t_ns: obs.t_ns,
+                        p_BinW: pred.p_BinW,
+                        q_WB: pred.q_WB,
+                        sigma_p: None,
+                        support: est.landmarks,
+                    })
+                }
+            };
+            self.timings.smoother_s += lap.split();
+            return match out {
+                Some(pose) => {
+                    self.failed = 0;
+                    self.initialized = true;
+                    VioOutput::Pose(pose)
+                }
+                None => self.fail(),
+            };
+        }
         if let Some(Ok(est)) = &res {
             self.smoother_bias = Some(est.bias);
             self.timings.smoother_prepare_s += est.time_prepare.as_secs_f64();
@@ -1036,6 +1098,74 @@ impl VioPipeline {
             Some(Ok(_)) if !self.initialized => VioOutput::Initializing,
             _ => self.fail(),
         }
+    }
+}
+
+impl VioPipeline {
+    /// The pose of a frame the smoother did not solve (`vio.smoother.solve = "keyframes"`):
+    /// the `ground_pose` Gauss-Newton (position + yaw, roll / pitch of the seed, Huber, prior
+    /// towards the seed) against the smoother's solved landmarks, seeded from the fused
+    /// prediction, then re-solved on the inliers (reprojection error <= `vio.outlier_px`).
+    /// The smoother's window is left as it is: the frame stays there with its IMU prediction
+    /// and is refined by the next window solve. None with fewer than `vio.min_inliers`
+    /// supporting observations.
+    fn motion_only_pose(
+        &self,
+        obs: &FrameObservations,
+        prior: &StateEstimate,
+        sc: &mut Scratch,
+    ) -> Option<VioPose> {
+        let sm = self.smoother.as_ref()?;
+        let solved: HashMap<u64, Vector3<f64>> =
+            sm.solved_landmarks().map(|(id, p)| (id, *p)).collect();
+        sc.pose_obs.clear();
+        sc.pose_obs.extend(obs.observations.iter().filter_map(|o| {
+            solved.get(&o.track_id).map(|p| PoseObs {
+                p_l: *p,
+                bearing: o.bearing,
+            })
+        }));
+        if sc.pose_obs.len() < self.cfg.min_inliers {
+            return None;
+        }
+        let f = self.focal_px;
+        let thr = self.cfg.outlier_px / f;
+        let solve = |po: &[PoseObs], p: &Vector3<f64>, q: &UnitQuaternion<f64>| {
+            ground_pose_gn(
+                po,
+                p,
+                q,
+                &self.ext,
+                self.cfg.huber_px / f,
+                self.cfg.prior_sigma_p_m,
+                self.cfg.prior_sigma_yaw_rad,
+                self.cfg.iterations,
+            )
+        };
+        let mut sol = solve(&sc.pose_obs, &prior.p_BinW, &prior.q_WB);
+        sc.inliers.clear();
+        sc.inliers.extend(
+            sc.pose_obs
+                .iter()
+                .zip(&sol.errors)
+                .filter(|(_, e)| **e <= thr)
+                .map(|(o, _)| *o),
+        );
+        let support = sc.inliers.len();
+        if support < self.cfg.min_inliers {
+            return None;
+        }
+        if support < sc.pose_obs.len() {
+            sol = solve(&sc.inliers, &sol.p, &sol.q);
+        }
+        let ok = sol.p.iter().all(|v| v.is_finite());
+        ok.then_some(VioPose {
+            t_ns: obs.t_ns,
+            p_BinW: sol.p,
+            q_WB: sol.q,
+            sigma_p: None,
+            support,
+        })
     }
 }
 

@@ -161,6 +161,13 @@ impl fmt::Display for StageTimes {
                 ms(w.dogleg_s),
                 ms(w.cost_s),
             )?;
+            if w.unsolved > 0 {
+                writeln!(
+                    f,
+                    "smoother: {} more frames without a window solve (motion-only pose)",
+                    w.unsolved
+                )?;
+            }
         }
         write!(
             f,

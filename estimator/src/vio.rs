@@ -81,6 +81,9 @@ pub struct VioTimings {
 pub struct SmootherWork {
     /// Smoother updates (frames given to the smoother that it solved).
     pub updates: u64,
+    /// Frames the smoother added without a window solve (`vio.smoother.solve = "keyframes"`):
+    /// their pose came from the motion-only solve against the smoother's landmarks.
+    pub unsolved: u64,
     /// Of those, keyframes.
     pub keyframes: u64,
     /// Frames in the window, landmarks in the optimization, reprojection and range residuals,

@@ -96,3 +96,94 @@ fn frames_spinning_hover_with_the_sliding_window_smoother() {
     check_timing(&rep);
     assert!(rep.timing.vio.smoother_solve_s > 0.0, "{:?}", rep.timing);
 }
+
+/// `vio.smoother.solve = "keyframes"`: the smoother solves its window only at keyframes; the
+/// frames in between still get a pose (motion-only solve against the solved landmarks), about
+/// as accurate as the solved frames'. The pipeline is fed directly (IMU, range, frames in time
+/// order, ground truth at the frame time as the prior) so that every pose can be compared with
+/// the truth at its frame time.
+#[test]
+fn smoother_solved_at_keyframes_gives_accurate_poses_in_between() {
+    use ftq_core::msg::StateEstimate;
+    use ftq_estimator::pipeline::{BackendKind, VioPipeline};
+    use ftq_estimator::{VioOutput, VisualOdometry};
+    let spec = FlightSpec {
+        duration_s: 3.0,
+        frames: true,
+        events: false,
+        ..FlightSpec::default()
+    };
+    let s = spinning_flight(&spec);
+    let mut cfg = EstimatorConfig::default();
+    cfg.vio.backend = BackendKind::Smoother;
+    cfg.vio.smoother = toml::from_str::<EstimatorConfig>("[vio.smoother]\nsolve = \"keyframes\"\n")
+        .unwrap()
+        .vio
+        .smoother;
+    let mut vio = VioPipeline::new(
+        cfg.vio.clone(),
+        s.camera.as_ref().unwrap(),
+        spec.vehicle.d_ba.into(),
+        spec.range.p_SinB.into(),
+    )
+    .unwrap();
+    let truth_at = |t: i64| {
+        let i = s.ground_truth.partition_point(|g| g.t_ns < t);
+        let g = s.ground_truth[i.min(s.ground_truth.len() - 1)];
+        StateEstimate {
+            t_ns: g.t_ns,
+            p_BinW: g.p_BinW,
+            q_WB: g.q_WB,
+            v_BinW: g.v_BinW,
+            omega_B: g.omega_B,
+        }
+    };
+    let (mut i_imu, mut i_rng) = (0, 0);
+    let (mut solved, mut unsolved) = (Vec::new(), Vec::new());
+    for im in &s.images {
+        while i_imu < s.imu.len() && s.imu[i_imu].t_ns <= im.t_ns {
+            vio.push_imu(&s.imu[i_imu]);
+            i_imu += 1;
+        }
+        while i_rng < s.range.len() && s.range[i_rng].t_ns <= im.t_ns {
+            vio.push_range(&s.range[i_rng]);
+            i_rng += 1;
+        }
+        let before = vio.timings().smoother_work.unsolved;
+        let out = vio.push_image(im, &truth_at(im.t_ns));
+        let was_unsolved = vio.timings().smoother_work.unsolved > before;
+        if let VioOutput::Pose(p) = out {
+            let e = (p.p_BinW - truth_at(p.t_ns).p_BinW).norm();
+            if was_unsolved {
+                unsolved.push(e)
+            } else {
+                solved.push(e)
+            }
+        }
+    }
+    let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len().max(1) as f64).sqrt();
+    let (rs, ru) = (rms(&solved), rms(&unsolved));
+    let w = vio.timings().smoother_work;
+    eprintln!(
+        "solved {} poses rms {rs:.4} m, unsolved {} poses rms {ru:.4} m; {w:?}",
+        solved.len(),
+        unsolved.len()
+    );
+    let n = solved.len() + unsolved.len();
+    assert!(
+        n as f64 > 0.9 * s.images.len() as f64,
+        "{n} poses / {} frames",
+        s.images.len()
+    );
+    assert!(
+        unsolved.len() as f64 > 0.2 * n as f64,
+        "{} of {n} poses unsolved",
+        unsolved.len()
+    );
+    assert!(
+        w.updates > 0 && w.unsolved as usize >= unsolved.len(),
+        "{w:?}"
+    );
+    assert!(ru < 0.03, "unsolved poses rms {ru} m");
+    assert!(ru < 1.5 * rs + 0.005, "unsolved {ru} m vs solved {rs} m");
+}
