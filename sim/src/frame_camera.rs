@@ -473,16 +473,9 @@ impl FrameCamera {
                 let (var_e, var_adc) = ((rn * rn) as f32, adc * adc);
                 let e_per = e_per_refl as f32;
                 let to_u8 = |dn: f32| ((dn + 0.5) as i32).clamp(0, 255) as u8;
-                // Every pixel by the bright-pixel law first (a branch-free loop the compiler
-                // vectorizes), then the few dim pixels again by their exact draws, in row order.
-                for ((o, &r), &zn) in row.iter_mut().zip(rrow).zip(&z) {
-                    // Shot (Poisson, normal above 30 e- as in `Rng::poisson`), read and ADC
-                    // noise are independent normals: one draw of the summed variance.
-                    let mean_e = r * e_per;
-                    let var = d * d * (mean_e + var_e) + var_adc;
-                    // Round half up and clip to 8 bits (`as` saturates; dn is finite).
-                    *o = to_u8(mean_e * d + var.sqrt() * zn);
-                }
+                // Every pixel by the bright-pixel law first (`bright_row`, vectorized), then the
+                // few dim pixels again by their exact draws, in row order.
+                bright_row(row, rrow, &z, e_per, d, var_e, var_adc);
                 for (o, &r) in row.iter_mut().zip(rrow) {
                     let mean_e = r * e_per;
                     if mean_e < 30.0 {
@@ -517,6 +510,65 @@ impl FrameCamera {
         let g = (prod / t).clamp(1.0, 10f64.powf(p.gain_max_db / 20.0));
         self.exposure_s = t;
         self.gain_db = 20.0 * g.log10();
+    }
+}
+
+/// The bright-pixel law of [`FrameCamera::capture`] over a row: shot (Poisson, normal above
+/// 30 e- as in `Rng::poisson`), read and ADC noise as one normal draw `zn` of the summed
+/// variance, `DN = mean_e d + sqrt(d^2 (mean_e + var_e) + var_adc) zn`, rounded half up and
+/// clipped to 8 bits. Compiled for AVX2 too (the same f32 operations, no fused multiply-add,
+/// so the same bytes).
+fn bright_row(
+    row: &mut [u8],
+    refl: &[f32],
+    z: &[f32],
+    e_per: f32,
+    d: f32,
+    var_e: f32,
+    var_adc: f32,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::batch::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { bright_row_avx2(row, refl, z, e_per, d, var_e, var_adc) };
+    }
+    bright_row_body(row, refl, z, e_per, d, var_e, var_adc);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn bright_row_avx2(
+    row: &mut [u8],
+    refl: &[f32],
+    z: &[f32],
+    e_per: f32,
+    d: f32,
+    var_e: f32,
+    var_adc: f32,
+) {
+    bright_row_body(row, refl, z, e_per, d, var_e, var_adc);
+}
+
+#[inline(always)]
+// `max` / `min` rather than `clamp`: `clamp` keeps a NaN, which the conversion must not see.
+#[allow(clippy::manual_clamp)]
+fn bright_row_body(
+    row: &mut [u8],
+    refl: &[f32],
+    z: &[f32],
+    e_per: f32,
+    d: f32,
+    var_e: f32,
+    var_adc: f32,
+) {
+    for ((o, &r), &zn) in row.iter_mut().zip(refl).zip(z) {
+        let mean_e = r * e_per;
+        let var = d * d * (mean_e + var_e) + var_adc;
+        // `((dn + 0.5) as i32).clamp(0, 255)` for every input (NaN gives 0 both ways), with
+        // the clamp first so the conversion vectorizes.
+        let x = (mean_e * d + var.sqrt() * zn + 0.5).max(0.0).min(255.0);
+        // SAFETY: x is in [0, 255] (max / min return the non-NaN operand).
+        *o = unsafe { x.to_int_unchecked::<i32>() } as u8;
     }
 }
 
@@ -585,6 +637,31 @@ mod tests {
             .sum::<f64>()
             / u.len() as f64;
         assert!(mad_static > 5.0 * mad, "{mad_static} vs {mad}");
+    }
+
+    #[test]
+    fn bright_row_is_the_rounded_clipped_law() {
+        // Against `((dn + 0.5) as i32).clamp(0, 255)` over dark, mid, saturated, negative,
+        // huge and NaN inputs (NaN gives 0).
+        let mut rng = Rng::new(3);
+        let n = 1000;
+        let mut refl: Vec<f32> = (0..n).map(|k| (k as f32 - 100.0) * 0.002).collect();
+        refl[7] = f32::NAN;
+        refl[8] = 1e30;
+        let mut z = vec![0f32; n];
+        fill_normals(&mut rng, &mut z);
+        let (e_per, d, var_e, var_adc) = (300.0, 0.1, 144.0, 0.09);
+        let mut got = vec![0u8; n];
+        bright_row(&mut got, &refl, &z, e_per, d, var_e, var_adc);
+        let mut base = vec![0u8; n];
+        bright_row_body(&mut base, &refl, &z, e_per, d, var_e, var_adc);
+        assert_eq!(got, base, "AVX2 and baseline builds");
+        for k in 0..n {
+            let m = refl[k] * e_per;
+            let dn = m * d + (d * d * (m + var_e) + var_adc).sqrt() * z[k];
+            assert_eq!(got[k], ((dn + 0.5) as i32).clamp(0, 255) as u8, "{k}");
+        }
+        assert!(got.contains(&0) && got.contains(&255) && got.iter().any(|&v| v > 0 && v < 255));
     }
 
     #[test]
