@@ -62,8 +62,10 @@ pub enum SolveSchedule {
     /// Optimize the window at every frame.
     #[default]
     EveryFrame,
-    /// Optimize only when the new frame is a keyframe, or when
-    /// [`SmootherConfig::max_unsolved_frames`] frames in a row were left unsolved. An unsolved
+    /// Optimize only when the new frame is a keyframe, when
+    /// [`SmootherConfig::max_unsolved_frames`] frames in a row were left unsolved, or when the
+    /// new frame observes fewer than [`KeyframeConfig::min_tracked`] landmarks of the last
+    /// solve (after the start or a loss, before the window has solved landmarks). An unsolved
     /// frame is still added to the window (landmarks initialized, IMU segment kept); its
     /// estimate is the IMU prediction from the previous frame ([`FrameEstimate::solved`] is
     /// false), which the caller may refine by a motion-only solve against

@@ -31,7 +31,11 @@
 //! At every frame the state is predicted by the IMU, new tracks get an initial point from the
 //! caller's initializer (e.g. [`ground_plane_initializer`]), segments whose start bias moved far
 //! are re-integrated, and the window is optimized with the iteration budget of
-//! [`SolverConfig`] (default dogleg, 3 iterations, Schur complement on landmarks). Landmarks
+//! [`SolverConfig`] (default dogleg, 3 iterations, Schur complement on landmarks); with
+//! [`SolveSchedule::Keyframes`] ([`SmootherConfig::solve`]) only at keyframes (and at least every
+//! `max_unsolved_frames + 1`-th frame), the frames in between keeping their IMU prediction
+//! ([`FrameEstimate::solved`] false) for the caller to refine by a motion-only solve against
+//! [`Smoother::solved_landmarks`]. Landmarks
 //! enter the optimization once seen in [`LandmarkConfig::min_observations`] frames; after the
 //! solve, observations behind the camera or with large reprojection errors are removed.
 //!

@@ -463,13 +463,19 @@ impl<C: Camera + 'static> Smoother<C> {
             && !newest.keyframe
             && self.frames.len() > 1
             && self.unsolved < self.config.max_unsolved_frames;
-        if skip {
-            self.unsolved += 1;
-            let n = newest
+        // observations of solved landmarks: too few (e.g. right after the start, before a solve
+        // had landmarks) and the frame is solved after all
+        let n = if skip {
+            newest
                 .obs
                 .iter()
                 .filter(|(id, _)| self.landmarks.get(id).is_some_and(|l| l.slot != usize::MAX))
-                .count();
+                .count()
+        } else {
+            0
+        };
+        if skip && n >= self.config.keyframe.min_tracked {
+            self.unsolved += 1;
             return Ok(FrameEstimate {
                 t_ns: newest.t_ns,
                 state: newest.state,
