@@ -108,6 +108,7 @@ fn factors_smoother_settings(cfg: &mut EstimatorConfig) {
     cfg.vio.smoother.solver.max_iterations = f.solver.max_iterations;
     cfg.vio.smoother.window.recent_frames = f.window.recent_frames;
     cfg.vio.smoother.range_factor.max_landmarks_per_frame = f.range_factor.max_landmarks_per_frame;
+    cfg.vio.smoother.solve = f.solve;
 }
 
 /// The smoother solved at every frame (`vio.smoother.solve = "every_frame"`, the estimator's
