@@ -4,7 +4,11 @@
 //! - `frames_hover_1s`: plant + IMU + range + frame camera (auto-exposure, blur, noise), 1 s of
 //!   hover at 2 m, 500 lux: target >= 10x real time (< 100 ms);
 //! - `frames_spin_1s`: the same in the relaxed-hover spin after a failure (~22 rad/s), where the
-//!   motion blur needs ~50 temporal samples per frame;
+//!   motion blur needs up to ~11 temporal samples per pixel (2 ms auto-exposure at 500 lux,
+//!   ~6 on average over the image's tiles);
+//! - `frames_spin_1s_trilinear_baseline`: the same with `blur_trilinear = true` (two mip levels
+//!   blended in blurred tiles too, the renderer before session 5 round 2), the baseline of the
+//!   nearest-level reads in the same run;
 //! - `events_spin_100ms`: plant + IMU + range + event camera in the relaxed-hover spin,
 //!   100 ms (throughput reported in events per second of wall time), default (adaptive)
 //!   sampling; target >= 1x real time (< 100 ms);
@@ -127,6 +131,14 @@ fn frames_spin_1s(b: Bencher) {
 fn frames_spin_1s_uniform_baseline(b: Bencher) {
     let mut sc = scenario(CameraChoice::Frames);
     sc.sensors.frame_camera.sampling = Sampling::Uniform;
+    b.with_inputs(|| spinning_scenario(&sc))
+        .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 1_000_000_000));
+}
+
+#[divan::bench(sample_count = 3)]
+fn frames_spin_1s_trilinear_baseline(b: Bencher) {
+    let mut sc = scenario(CameraChoice::Frames);
+    sc.sensors.frame_camera.blur_trilinear = true;
     b.with_inputs(|| spinning_scenario(&sc))
         .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 1_000_000_000));
 }
