@@ -18,11 +18,14 @@
 //!
 //! Each instant is rendered by ray / ground intersection through the bearing table
 //! ([`crate::render`]) with a mip-mapped texture read at the pixel's mid-exposure footprint:
-//! trilinear (the two nearest levels blended) in tiles of one sample, bilinear from the one
-//! level nearest to the footprint in tiles of two or more samples (`Batch::set_nearest`'s rule,
-//! as the event camera; at most half a level finer or coarser; `blur_trilinear = true` blends
-//! there too). A blurred tile averages at least one sample per pixel of motion, which hides
-//! the level step; half the texel reads. Measured against the trilinear reads
+//! trilinear (the two nearest levels blended) in tiles of one sample; in tiles of two or more
+//! samples bilinear from one level for the whole tile, the level nearest to the finest level of
+//! detail of the tile's four corner pixels and its centre (`Batch::set_nearest`'s rounding; the
+//! level of detail changes by a few hundredths of a level across a 16 px tile at 2 m, so this
+//! is within about half a level of every pixel's footprint; `blur_trilinear = true` blends per
+//! pixel there too). A blurred tile averages at least one sample per pixel of motion, which
+//! hides the level step; half the texel reads and no per-pixel level of detail. Measured
+//! against the trilinear reads
 //! (`examples/blur_filter_check.rs`, 22 rad/s yaw at 2 m, exposures 2 / 5 / 11 ms at the
 //! illuminances whose auto-exposure picks them): mean absolute reflectance difference 0.19 /
 //! 0.13 / 0.09 % of the mean, 0.17 / 0.12 / 0.09 DN (same noise draws), mean DN 102.96 ->
@@ -129,9 +132,10 @@ pub struct FrameCameraParams {
     pub sampling: Sampling,
     /// Tile side (px) of the adaptive blur sampling.
     pub tile_px: usize,
-    /// Blend the two nearest mip levels (trilinear) in blurred tiles too; the default reads the
-    /// nearest level only in tiles of two or more blur samples (half the texel reads; tiles of
-    /// one sample, e.g. the whole hover frame, are trilinear either way; see the module docs).
+    /// Blend the two nearest mip levels (trilinear) per pixel in blurred tiles too; the default
+    /// reads one level per tile in tiles of two or more blur samples (half the texel reads;
+    /// tiles of one sample, e.g. the whole hover frame, are trilinear either way; see the
+    /// module docs).
     pub blur_trilinear: bool,
 }
 
@@ -377,15 +381,35 @@ impl FrameCamera {
                     let (x0, y0, tw, th) = grid.rect(geom, i, j);
                     let poses = &pose_sets[needs[j * grid.ntx + i]];
                     let inv = 1.0 / poses.len() as f32;
-                    // Blurred tiles read the nearest mip level (`Batch::set_nearest`'s rule),
-                    // unless `blur_trilinear`.
+                    // Blurred tiles read one mip level (unless `blur_trilinear`).
                     let nearest = poses.len() >= 2 && !blur_trilinear;
+                    // Blurred tiles: one level for the whole tile, the nearest to the finest
+                    // level of detail of its four corner pixels and its centre.
+                    let tile_level = nearest.then(|| {
+                        let (xe, ye) = (x0 + tw - 1, y0 + th - 1);
+                        let ks = [
+                            y0 * w + x0,
+                            y0 * w + xe,
+                            ye * w + x0,
+                            ye * w + xe,
+                            (y0 + th / 2) * w + x0 + tw / 2,
+                        ];
+                        let b = ks.map(|k| geom.bearings[k]);
+                        let a = ks.map(|k| geom.pixel_angle[k]);
+                        let l = lods(&view, &b, &a, &pose_lod);
+                        let finest = l[..ks.len()].iter().copied().fold(f32::INFINITY, f32::min);
+                        [floor_i(finest + 0.5).max(0) as f32; LANES]
+                    });
                     for y in y0..y0 + th {
                         // The levels of detail of the tile's row first (independent runs of
                         // divisions, which the core overlaps), then runs of up to eight pixels
                         // that share the poses.
                         let mut row_lod = [[0f32; LANES]; 64usize.div_ceil(LANES)];
                         for (r, x) in row_lod.iter_mut().zip((x0..x0 + tw).step_by(LANES)) {
+                            if let Some(tl) = tile_level {
+                                *r = tl;
+                                continue;
+                            }
                             let nl = (x0 + tw - x).min(LANES);
                             let k = y * w + x;
                             *r = lods(
@@ -394,11 +418,6 @@ impl FrameCamera {
                                 &geom.pixel_angle[k..k + nl],
                                 &pose_lod,
                             );
-                            if nearest {
-                                for l in r.iter_mut() {
-                                    *l = floor_i(*l + 0.5).max(0) as f32;
-                                }
-                            }
                         }
                         let mut x = x0;
                         while x < x0 + tw {
