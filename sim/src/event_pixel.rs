@@ -9,7 +9,8 @@
 //! crossing of either threshold, a reset still running at the interval's start, a noise
 //! candidate before its end) to [`Pixel::step`], from the state the one-pixel code would have
 //! there. The common case is the same f32 arithmetic as [`Pixel::step`], so both paths give
-//! identical pixels and events. Each pixel draws its noise from its own random stream for the
+//! identical pixels and events; the baseline build of [`run_lanes`] also writes the event keys in
+//! the AVX2 build's order (the readout thinning draws one number per key in that order). Each pixel draws its noise from its own random stream for the
 //! packet (forked from the tile's on first use), so the result does not depend on the order in
 //! which pixels run.
 
@@ -199,12 +200,43 @@ pub(crate) fn run_lanes(
         unsafe { avx2::run(px, ivs, input, c, base, stream0, out, xi, yi) };
         return;
     }
-    for (l, p) in px.iter_mut().enumerate() {
-        let mut rng = LazyRng::new(base, stream0 + l as u64);
-        for (iv, inp) in ivs.iter().zip(input) {
+    run_scalar(px, ivs, input, c, base, stream0, out, xi, yi);
+}
+
+/// The baseline build of [`run_lanes`]: the one-pixel step of every lane, interval by interval,
+/// writing the keys in the order of the AVX2 build (the readout thinning draws one number per
+/// key in the order written, so the order is part of the result). Per interval, first the
+/// lanes that the AVX2 build completes itself (free at the interval's start, no noise
+/// candidate in it, one crossing whose reset outlasts it), in lane order, then the events of
+/// the other lanes, in lane order.
+#[allow(clippy::too_many_arguments)]
+fn run_scalar(
+    px: &mut [Pixel],
+    ivs: &[Interval],
+    input: &[LogSample],
+    c: &PixelConsts,
+    base: &Rng,
+    stream0: u64,
+    out: &mut TileOut,
+    xi: u16,
+    yi: u16,
+) {
+    let mut rngs: [LazyRng; LANES] =
+        std::array::from_fn(|l| LazyRng::new(base, stream0 + l as u64));
+    let mut later: Vec<u64> = Vec::new();
+    for (iv, inp) in ivs.iter().zip(input) {
+        for (l, p) in px.iter_mut().enumerate() {
+            let simple = p.refractory_until <= iv.ta && p.next_noise > iv.tb;
+            let n0 = out.events.len();
             let v = (inp.x[l], inp.e[l], inp.g[l]);
-            p.step(iv, v, c, &mut rng, out, xi + l as u16, yi);
+            p.step(iv, v, c, &mut rngs[l], out, xi + l as u16, yi);
+            let n = out.events.len() - n0;
+            let done = simple && n == 1 && p.refractory_until >= iv.tb;
+            if n > 0 && !done {
+                later.extend(out.events.drain(n0..));
+            }
         }
+        out.events.append(&mut later);
     }
 }
 
@@ -471,7 +503,8 @@ mod tests {
     use super::*;
 
     /// The lane loop and the one-pixel loop agree on random inputs with frequent crossings,
-    /// resets and noise.
+    /// resets and noise; the baseline build of the lane loop writes the same keys in the same
+    /// order as the lane loop (AVX2 when available).
     #[test]
     fn lanes_match_the_one_pixel_loop() {
         let mut r = Rng::new(4);
@@ -528,6 +561,17 @@ mod tests {
                     let v = (inp.x[l], inp.e[l], inp.g[l]);
                     p.step(iv, v, &c, &mut rng, &mut ob, 3 + l as u16, 4);
                 }
+            }
+            // The baseline build writes the keys in the AVX2 build's order, not just the same
+            // set (the readout thinning draws per key in that order); the one-pixel loop over
+            // whole pixels above writes another order, so the order is not trivially the same.
+            let (mut s, mut os) = (init.clone(), TileOut::default());
+            run_scalar(&mut s, &ivs, &input, &c, &base, 7, &mut os, 3, 4);
+            assert_eq!(oa.events, os.events, "key order, {nl} lanes");
+            assert_ne!(oa.events, ob.events);
+            for (p, q) in a.iter().zip(&s) {
+                assert_eq!(p.refractory_until.to_bits(), q.refractory_until.to_bits());
+                assert_eq!(p.y_ref.to_bits(), q.y_ref.to_bits());
             }
             oa.events.sort_unstable();
             ob.events.sort_unstable();
