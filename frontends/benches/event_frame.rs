@@ -34,7 +34,7 @@ fn camera(which: &str) -> CameraInfo {
     }
 }
 
-/// 15000 uniformly random events over 5 ms (the same generator as `benches/frontends.rs`).
+/// 15000 uniformly random events over 5 ms.
 fn random_events(w: u16, h: u16, n: usize) -> Vec<Event> {
     let mut rng = Rng::new(1);
     (0..n)

@@ -25,20 +25,15 @@
 //! - `klt_100_warped_rot25deg_templates`: the same without iterations (the template build's
 //!   share), with all seeds on one feature (`same`, cache-hot) as the baseline of `spread`.
 //!
-//! Events: 15000 events over 5 ms on the reference cameras, with and without motion
-//! compensation (the plain accumulation is the baseline of the same run).
+//! Event frames have their own bench, `benches/event_frame.rs`.
 
-use ftq_core::camera::{AnyCamera, reference_event_camera, reference_frame_camera};
-use ftq_core::msg::Event;
-use ftq_core::rng::Rng;
+use ftq_core::camera::{AnyCamera, reference_frame_camera};
 use ftq_frontends::GrayImage;
-use ftq_frontends::event_frame::{EventFrameBuilder, WindowMotion};
 use ftq_frontends::fast::{BucketParams, detect, select_bucketed};
 use ftq_frontends::klt::{LkParams, Seed, WarpedParams, track, track_warped};
 use ftq_frontends::pyramid::{KltPyramid, pyr_down};
 use ftq_frontends::tracker::{BackwardPass, FeatureTracker, TrackerParams};
 use nalgebra::Matrix3;
-use nalgebra::Vector3;
 
 fn main() {
     divan::main();
@@ -258,59 +253,6 @@ fn tracker_spin_22rad_s(b: divan::Bencher, backward: &str) {
         k += 1;
         t += 20_000_000;
         o.observations.len()
-    });
-}
-
-fn random_events(w: u16, h: u16, n: usize) -> Vec<Event> {
-    let mut rng = Rng::new(1);
-    (0..n)
-        .map(|i| Event {
-            t_ns: (i as i64 * 5_000_000) / n as i64,
-            x: rng.below(w as u64) as u16,
-            y: rng.below(h as u64) as u16,
-            polarity: rng.chance(0.5),
-        })
-        .collect()
-}
-
-fn motion() -> WindowMotion {
-    WindowMotion {
-        omega_c: Vector3::new(0.3, -0.2, 20.0),
-        velocity_c: Some(Vector3::new(0.5, 0.1, 0.0)),
-        depth_m: 1.5,
-    }
-}
-
-#[divan::bench(args = ["event_camera_fisheye", "frame_camera_radtan"])]
-fn event_frame_15000_compensated(b: divan::Bencher, which: &str) {
-    let info = if which == "event_camera_fisheye" {
-        reference_event_camera()
-    } else {
-        reference_frame_camera()
-    };
-    let cam = AnyCamera::from_info(&info).unwrap();
-    let mut builder = EventFrameBuilder::new(cam);
-    let ev = random_events(info.width as u16, info.height as u16, 15000);
-    let m = motion();
-    b.bench_local(|| {
-        builder
-            .build(divan::black_box(&ev), 5_000_000, Some(&m))
-            .unwrap()
-            .events
-    });
-}
-
-#[divan::bench(args = ["event_camera_fisheye"])]
-fn event_frame_15000_plain(b: divan::Bencher, _which: &str) {
-    let info = reference_event_camera();
-    let cam = AnyCamera::from_info(&info).unwrap();
-    let mut builder = EventFrameBuilder::new(cam);
-    let ev = random_events(info.width as u16, info.height as u16, 15000);
-    b.bench_local(|| {
-        builder
-            .build(divan::black_box(&ev), 5_000_000, None)
-            .unwrap()
-            .events
     });
 }
 
