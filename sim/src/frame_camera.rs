@@ -599,6 +599,19 @@ mod tests {
     use ftq_core::camera::reference_frame_camera;
     use nalgebra::{UnitQuaternion, Vector3};
 
+    /// Mean absolute difference of two renders and the mean of the reference `r`.
+    fn mean_abs_diff(a: &[f32], r: &[f32]) -> (f64, f64) {
+        let n = r.len() as f64;
+        let mean = r.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let mad = a
+            .iter()
+            .zip(r)
+            .map(|(x, y)| (x - y).abs() as f64)
+            .sum::<f64>()
+            / n;
+        (mad, mean)
+    }
+
     fn hover_history(yaw_rate: f64) -> PoseHistory {
         let mut h = PoseHistory::new(1_000_000_000);
         for k in 0..=100 {
@@ -630,13 +643,7 @@ mod tests {
         let (u, su) = render(Sampling::Uniform);
         assert_eq!(sa.blur_samples, su.blur_samples);
         assert!(sa.mean_samples < 0.8 * su.mean_samples, "{sa:?} {su:?}");
-        let mean = u.iter().map(|&v| v as f64).sum::<f64>() / u.len() as f64;
-        let mad = a
-            .iter()
-            .zip(&u)
-            .map(|(x, y)| (x - y).abs() as f64)
-            .sum::<f64>()
-            / u.len() as f64;
+        let (mad, mean) = mean_abs_diff(&a, &u);
         assert!(mad < 0.02 * mean, "mean |diff| {mad} vs mean {mean}");
         // The blur is real: the blurred image differs from a static one far more.
         let (st, _) = {
@@ -699,13 +706,7 @@ mod tests {
         };
         let (a, b) = (render(false, 22.0), render(true, 22.0));
         assert_ne!(a, b, "the option changes the blurred reads");
-        let mean = b.iter().map(|&v| v as f64).sum::<f64>() / b.len() as f64;
-        let mad = a
-            .iter()
-            .zip(&b)
-            .map(|(x, y)| (x - y).abs() as f64)
-            .sum::<f64>()
-            / b.len() as f64;
+        let (mad, mean) = mean_abs_diff(&a, &b);
         assert!(mad < 0.005 * mean, "mean |diff| {mad} vs mean {mean}");
         // Unblurred frames (one sample everywhere) are trilinear either way.
         assert_eq!(render(false, 0.0), render(true, 0.0));
