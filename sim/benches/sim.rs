@@ -143,14 +143,19 @@ fn frames_spin_1s_trilinear_baseline(b: Bencher) {
         .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 1_000_000_000));
 }
 
-#[divan::bench(sample_count = 2)]
-fn events_spin_100ms(b: Bencher) {
-    // Count the events once so the throughput counter is exact for this seed.
-    let (mut probe, u) = spinning(CameraChoice::Events);
+/// 100 ms of the 22 rad/s spin with the event camera set to `p`; the events are counted once
+/// first, so the throughput counter is exact for this seed.
+fn events_spin(b: Bencher, p: EventCameraParams) {
+    let (mut probe, u) = spinning_with(CameraChoice::Events, p.clone());
     let n = fly(&mut probe, u, 100_000_000);
     b.counter(ItemsCount::new(n))
-        .with_inputs(|| spinning(CameraChoice::Events))
+        .with_inputs(|| spinning_with(CameraChoice::Events, p.clone()))
         .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 100_000_000));
+}
+
+#[divan::bench(sample_count = 2)]
+fn events_spin_100ms(b: Bencher) {
+    events_spin(b, EventCameraParams::default());
 }
 
 #[divan::bench(sample_count = 2)]
@@ -160,11 +165,7 @@ fn events_spin_100ms_2px(b: Bencher) {
         max_px_per_sample: 2.0,
         ..Default::default()
     };
-    let (mut probe, u) = spinning_with(CameraChoice::Events, p.clone());
-    let n = fly(&mut probe, u, 100_000_000);
-    b.counter(ItemsCount::new(n))
-        .with_inputs(|| spinning_with(CameraChoice::Events, p.clone()))
-        .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 100_000_000));
+    events_spin(b, p);
 }
 
 #[divan::bench(sample_count = 2)]
@@ -175,11 +176,7 @@ fn events_spin_100ms_ln_reads_baseline(b: Bencher) {
         log_texture: false,
         ..Default::default()
     };
-    let (mut probe, u) = spinning_with(CameraChoice::Events, p.clone());
-    let n = fly(&mut probe, u, 100_000_000);
-    b.counter(ItemsCount::new(n))
-        .with_inputs(|| spinning_with(CameraChoice::Events, p.clone()))
-        .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 100_000_000));
+    events_spin(b, p);
 }
 
 #[divan::bench(sample_count = 1)]
@@ -189,9 +186,5 @@ fn events_spin_100ms_uniform_baseline(b: Bencher) {
         max_px_per_sample: 0.5,
         ..Default::default()
     };
-    let (mut probe, u) = spinning_with(CameraChoice::Events, old.clone());
-    let n = fly(&mut probe, u, 100_000_000);
-    b.counter(ItemsCount::new(n))
-        .with_inputs(|| spinning_with(CameraChoice::Events, old.clone()))
-        .bench_local_values(|(mut sim, u)| fly(&mut sim, u, 100_000_000));
+    events_spin(b, old);
 }

@@ -727,10 +727,16 @@ pub(crate) mod avx2 {
     /// AVX2 build of `blur_generic`.
     #[target_feature(enable = "avx2")]
     pub fn blur(tex: &TexView, bt: &Batch, poses: &[RayPose]) -> [f32; LANES] {
-        let ln = lanes(bt);
+        sum_over_poses(tex, &lanes(bt), poses)
+    }
+
+    /// The reflectance of each lane summed over `poses` (the blur's sample loop).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn sum_over_poses(tex: &TexView, ln: &Lanes, poses: &[RayPose]) -> [f32; LANES] {
         let mut acc = _mm256_setzero_ps();
         for p in poses {
-            acc = _mm256_add_ps(acc, reflect!(tex, &ln, p));
+            acc = _mm256_add_ps(acc, reflect!(tex, ln, p));
         }
         let mut out = [0f32; LANES];
         st(&mut out, acc);
@@ -831,14 +837,7 @@ pub(crate) mod avx2 {
         lod: &[f32; LANES],
         poses: &[RayPose],
     ) -> [f32; LANES] {
-        let ln = lanes_from_lods(tex, t, b, lod);
-        let mut acc = _mm256_setzero_ps();
-        for p in poses {
-            acc = _mm256_add_ps(acc, reflect!(tex, &ln, p));
-        }
-        let mut out = [0f32; LANES];
-        st(&mut out, acc);
-        out
+        sum_over_poses(tex, &lanes_from_lods(tex, t, b, lod), poses)
     }
 
     /// `fastmath::ln`.
