@@ -71,9 +71,9 @@ fn setup(which: &str, patch: bool) -> (EventFrameBuilder, Vec<Event>) {
     )
 }
 
-#[divan::bench(args = CAMERAS)]
-fn compensated(b: divan::Bencher, which: &str) {
-    let (mut builder, ev) = setup(which, false);
+/// The motion-compensated frame of `setup(which, patch)`'s events.
+fn bench_compensated(b: divan::Bencher, which: &str, patch: bool) {
+    let (mut builder, ev) = setup(which, patch);
     let m = motion();
     b.bench_local(|| {
         builder
@@ -84,15 +84,13 @@ fn compensated(b: divan::Bencher, which: &str) {
 }
 
 #[divan::bench(args = CAMERAS)]
+fn compensated(b: divan::Bencher, which: &str) {
+    bench_compensated(b, which, false);
+}
+
+#[divan::bench(args = CAMERAS)]
 fn compensated_patch(b: divan::Bencher, which: &str) {
-    let (mut builder, ev) = setup(which, true);
-    let m = motion();
-    b.bench_local(|| {
-        builder
-            .build(divan::black_box(&ev), 5_000_000, Some(&m))
-            .unwrap()
-            .events
-    });
+    bench_compensated(b, which, true);
 }
 
 #[divan::bench(args = CAMERAS)]
