@@ -111,6 +111,24 @@ impl<'a> TexView<'a> {
     }
 }
 
+impl<'a> TexView<'a> {
+    /// All levels' texels (one buffer), for the frame camera's blurred-tile kernel
+    /// ([`crate::blur`]).
+    pub(crate) fn texels(&self) -> &'a [f32] {
+        self.data
+    }
+
+    /// Level `l`'s constants: texels per metre, row stride, x mask, y mask, offset.
+    pub(crate) fn level(&self, l: usize) -> (f32, i32, i32, i32, i32) {
+        self.levels[l.min(self.levels.len() - 1)]
+    }
+
+    /// Mean reflectance (what rays that miss the ground see).
+    pub(crate) fn mean(&self) -> f32 {
+        self.mean
+    }
+}
+
 /// Eight pixels: bearings and the two mip levels of each one's trilinear filter.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Batch {

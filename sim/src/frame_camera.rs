@@ -74,6 +74,7 @@
 //! is capped (the usual machine-vision AE policy).
 
 use crate::batch::{Batch, LANES, TexView, blur_sum, blur_sum_lods, lods};
+use crate::blur::blur_sum_level;
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::fastmath::floor_i;
 use crate::normal::fill_normals;
@@ -398,18 +399,32 @@ impl FrameCamera {
                         let a = ks.map(|k| geom.pixel_angle[k]);
                         let l = lods(&view, &b, &a, &pose_lod);
                         let finest = l[..ks.len()].iter().copied().fold(f32::INFINITY, f32::min);
-                        [floor_i(finest + 0.5).max(0) as f32; LANES]
+                        floor_i(finest + 0.5).max(0) as usize
                     });
+                    if let Some(level) = tile_level {
+                        // One level for the whole tile: the one-level kernel (`crate::blur`,
+                        // the same sums as `blur_sum_lods` at that level, bit for bit).
+                        for y in y0..y0 + th {
+                            let mut x = x0;
+                            while x < x0 + tw {
+                                let nl = (x0 + tw - x).min(LANES);
+                                let k = y * w + x;
+                                let acc =
+                                    blur_sum_level(&view, &geom.bearings[k..k + nl], level, poses);
+                                for l in 0..nl {
+                                    rows[(y - y0) * w + x + l] = acc[l] * inv;
+                                }
+                                x += nl;
+                            }
+                        }
+                        continue;
+                    }
                     for y in y0..y0 + th {
                         // The levels of detail of the tile's row first (independent runs of
                         // divisions, which the core overlaps), then runs of up to eight pixels
                         // that share the poses.
                         let mut row_lod = [[0f32; LANES]; 64usize.div_ceil(LANES)];
                         for (r, x) in row_lod.iter_mut().zip((x0..x0 + tw).step_by(LANES)) {
-                            if let Some(tl) = tile_level {
-                                *r = tl;
-                                continue;
-                            }
                             let nl = (x0 + tw - x).min(LANES);
                             let k = y * w + x;
                             *r = lods(

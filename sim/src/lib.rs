@@ -43,6 +43,7 @@
 #![allow(clippy::needless_range_loop, clippy::collapsible_if)]
 
 pub mod batch;
+pub mod blur;
 pub mod dynamics;
 pub mod error;
 pub mod event_camera;

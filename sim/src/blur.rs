@@ -1,0 +1,333 @@
+//! The frame camera's blurred-tile kernel: eight pixels of a tile row summed over the exposure's
+//! poses, all eight read bilinearly from one mip level (the tile's level, see
+//! [`crate::frame_camera`]).
+//!
+//! The math is that of [`crate::batch::blur_sum`] for eight lanes set up at one whole level
+//! (`Batch::set(.., level as f32)`: no blend of two levels): per pose `R_WC`, camera centre `p`
+//! and lane bearing `b`, the ray `d = R_WC b` meets the ground at `h = p + t d`, `t = -p_z / d_z`
+//! (rays with `d_z >= -1e-4`, and every ray of a camera at or below the ground, see the mean);
+//! the level's texel coordinates `u = h s - 1/2` give the four texels of the bilinear read and
+//! its weights; the lanes' reads are added in pose order. The same f32 operations in the same
+//! order (no fused multiply-add), so the sums are the same bit for bit (tested against
+//! `blur_sum`). Only the schedule differs, which is where the time goes in a spin frame (~80 %
+//! of its CPU is this loop, six samples per pixel on average):
+//!
+//! - one level for all lanes, so its constants are scalars: the row offset `(y & hm) w` is a
+//!   shift by `log2 w` (the level's power-of-two width) instead of a 32-bit multiply;
+//! - the bottom row of the 2 x 2 texels is `w` texels after the top row except on the level's
+//!   last row, so one index per lane serves both rows (two 64-bit loads of adjacent texel pairs
+//!   per lane); lanes on the last row or column (wrap-around) take the four-index path;
+//! - two poses per step: both poses' address arithmetic first, then both poses' texel loads and
+//!   blends, so the out-of-order core has two independent load chains in flight (one pose's
+//!   chain, division, floors, index store and reload, loads, is longer than the core's window
+//!   fills with one pose's work).
+
+use crate::batch::{Batch, LANES, TexView, blur_sum};
+use crate::render::RayPose;
+
+/// Sum over `poses` of the reflectance that each of the lanes of bearings `b` (at most eight;
+/// the missing lanes' sums are meaningless) sees, read from mip level `level` (clamped to the
+/// coarsest): `blur_sum` of the batch `Batch::set(tex, i, &b[i], level as f32)`, bit for bit.
+pub fn blur_sum_level(
+    tex: &TexView,
+    b: &[[f32; 3]],
+    level: usize,
+    poses: &[RayPose],
+) -> [f32; LANES] {
+    debug_assert!(b.len() <= LANES);
+    #[cfg(target_arch = "x86_64")]
+    if crate::batch::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { avx2::blur_level(tex, b, level, poses) };
+    }
+    let mut bt = Batch::default();
+    for (i, b) in b.iter().enumerate() {
+        bt.set(tex, i, b, level as f32);
+    }
+    blur_sum(tex, &bt, poses)
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// The lanes' bearings and the level's constants, in registers.
+    struct Consts<'a> {
+        data: &'a [f32],
+        bx: __m256,
+        by: __m256,
+        bz: __m256,
+        s: __m256,
+        wm: __m256i,
+        hm: __m256i,
+        off: __m256i,
+        /// `log2 w` as a shift count.
+        lw: __m128i,
+        /// Row stride (texels).
+        w: usize,
+        mean: __m256,
+    }
+
+    /// One pose's texel addresses and weights.
+    struct Addr {
+        /// Top-left texel per lane (`off + (y & hm) w + (x & wm)`).
+        idx: __m256i,
+        xi: __m256i,
+        yi: __m256i,
+        fx: __m256,
+        fy: __m256,
+        /// Some lane is on the level's last row or column.
+        edge: bool,
+        /// Lanes that see the mean (ray misses the ground, or camera not above it).
+        miss: __m256,
+    }
+
+    /// `fastmath::floor_i` for |x| < 2^31 (other lanes give in-range garbage after masking).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn floor_i(x: __m256) -> __m256i {
+        let i = _mm256_cvttps_epi32(x);
+        let lt = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(x, _mm256_cvtepi32_ps(i)));
+        _mm256_add_epi32(i, lt)
+    }
+
+    /// Ray / ground intersection and the bilinear read's addresses and weights at `pose`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn addr(c: &Consts, pose: &RayPose) -> Addr {
+        let (r, p) = (&pose.r, &pose.p);
+        let row = |a: f32, b: f32, d: f32| {
+            let m = _mm256_add_ps(
+                _mm256_mul_ps(_mm256_set1_ps(a), c.bx),
+                _mm256_mul_ps(_mm256_set1_ps(b), c.by),
+            );
+            _mm256_add_ps(m, _mm256_mul_ps(_mm256_set1_ps(d), c.bz))
+        };
+        let dz = row(r[6], r[7], r[8]);
+        let dx = row(r[0], r[1], r[2]);
+        let dy = row(r[3], r[4], r[5]);
+        let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
+        let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
+        let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
+        let half = _mm256_set1_ps(0.5);
+        let x = _mm256_sub_ps(_mm256_mul_ps(hx, c.s), half);
+        let y = _mm256_sub_ps(_mm256_mul_ps(hy, c.s), half);
+        let (xi, yi) = (floor_i(x), floor_i(y));
+        let fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(xi));
+        let fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(yi));
+        let xa = _mm256_and_si256(xi, c.wm);
+        let ym = _mm256_and_si256(yi, c.hm);
+        let idx = _mm256_add_epi32(_mm256_add_epi32(_mm256_sll_epi32(ym, c.lw), c.off), xa);
+        let edge = _mm256_or_si256(_mm256_cmpeq_epi32(xa, c.wm), _mm256_cmpeq_epi32(ym, c.hm));
+        let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
+        let miss = if p[2] <= 0.0 {
+            _mm256_castsi256_ps(_mm256_set1_epi32(-1))
+        } else {
+            miss
+        };
+        Addr {
+            idx,
+            xi,
+            yi,
+            fx,
+            fy,
+            edge: _mm256_movemask_ps(_mm256_castsi256_ps(edge)) != 0,
+            miss,
+        }
+    }
+
+    /// `data[idx]` per lane (eight scalar loads: faster than the gather instruction on the Zen
+    /// cores this was tuned on).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn gather(data: &[f32], idx: __m256i) -> __m256 {
+        let mut k = [0i32; LANES];
+        // SAFETY: eight i32.
+        unsafe { _mm256_storeu_si256(k.as_mut_ptr() as *mut __m256i, idx) };
+        // SAFETY: every index is `off + (y & hm) w + (x & wm)`, inside its level.
+        let g = |i: usize| unsafe { *data.get_unchecked(k[i] as usize) };
+        _mm256_set_ps(g(7), g(6), g(5), g(4), g(3), g(2), g(1), g(0))
+    }
+
+    /// The four texels `(a, b, c, e)` (top-left, top-right, bottom-left, bottom-right) per lane.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn texels(c: &Consts, a: &Addr) -> (__m256, __m256, __m256, __m256) {
+        if a.edge {
+            let one = _mm256_set1_epi32(1);
+            let xa = _mm256_and_si256(a.xi, c.wm);
+            let xb = _mm256_and_si256(_mm256_add_epi32(a.xi, one), c.wm);
+            let rows = |y: __m256i| {
+                _mm256_add_epi32(_mm256_sll_epi32(_mm256_and_si256(y, c.hm), c.lw), c.off)
+            };
+            let (ya, yb) = (rows(a.yi), rows(_mm256_add_epi32(a.yi, one)));
+            return (
+                gather(c.data, _mm256_add_epi32(ya, xa)),
+                gather(c.data, _mm256_add_epi32(ya, xb)),
+                gather(c.data, _mm256_add_epi32(yb, xa)),
+                gather(c.data, _mm256_add_epi32(yb, xb)),
+            );
+        }
+        let mut k = [0i32; LANES];
+        // SAFETY: eight i32.
+        unsafe { _mm256_storeu_si256(k.as_mut_ptr() as *mut __m256i, a.idx) };
+        let base = c.data.as_ptr();
+        // SAFETY: no lane is on its level's last row or column (`edge` is false), so with the
+        // level's offset `off`, `k = off + y w + x` with `y < h - 1`, `x < w - 1`: `k`, `k + 1`,
+        // `k + w` and `k + w + 1` are texels of the level, inside `data`.
+        let q = |i: usize, d: usize| unsafe {
+            debug_assert!(k[i] as usize + d + 1 < c.data.len());
+            std::ptr::read_unaligned(base.add(k[i] as usize + d) as *const i64)
+        };
+        // Lanes (0, 1, 4, 5) and (2, 3, 6, 7), so that one shuffle per output restores the order.
+        let pair = |d: usize| {
+            let lo = _mm256_castsi256_ps(_mm256_set_epi64x(q(5, d), q(4, d), q(1, d), q(0, d)));
+            let hi = _mm256_castsi256_ps(_mm256_set_epi64x(q(7, d), q(6, d), q(3, d), q(2, d)));
+            (
+                _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi),
+                _mm256_shuffle_ps::<0b11_01_11_01>(lo, hi),
+            )
+        };
+        let (ta, tb) = pair(0);
+        let (tc, te) = pair(c.w);
+        (ta, tb, tc, te)
+    }
+
+    /// The bilinear read at `a` (the mean where the ray misses).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn read(c: &Consts, a: &Addr) -> __m256 {
+        let (ta, tb, tc, te) = texels(c, a);
+        let top = _mm256_add_ps(ta, _mm256_mul_ps(_mm256_sub_ps(tb, ta), a.fx));
+        let bot = _mm256_add_ps(tc, _mm256_mul_ps(_mm256_sub_ps(te, tc), a.fx));
+        let v = _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), a.fy));
+        _mm256_blendv_ps(v, c.mean, a.miss)
+    }
+
+    /// AVX2 build of [`super::blur_sum_level`].
+    #[target_feature(enable = "avx2")]
+    pub(super) fn blur_level(
+        tex: &TexView,
+        b: &[[f32; 3]],
+        level: usize,
+        poses: &[RayPose],
+    ) -> [f32; LANES] {
+        let (mut bx, mut by, mut bz) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+        for (i, b) in b.iter().enumerate() {
+            (bx[i], by[i], bz[i]) = (b[0], b[1], b[2]);
+        }
+        let (s, w, wm, hm, off) = tex.level(level);
+        debug_assert!(w > 0 && (w as u32).is_power_of_two());
+        let c = Consts {
+            data: tex.texels(),
+            bx: crate::batch::avx2::ld(&bx),
+            by: crate::batch::avx2::ld(&by),
+            bz: crate::batch::avx2::ld(&bz),
+            s: _mm256_set1_ps(s),
+            wm: _mm256_set1_epi32(wm),
+            hm: _mm256_set1_epi32(hm),
+            off: _mm256_set1_epi32(off),
+            lw: _mm_cvtsi32_si128(w.trailing_zeros() as i32),
+            w: w as usize,
+            mean: _mm256_set1_ps(tex.mean()),
+        };
+        let mut acc = _mm256_setzero_ps();
+        let mut two = poses.chunks_exact(2);
+        for pp in &mut two {
+            let (a0, a1) = (addr(&c, &pp[0]), addr(&c, &pp[1]));
+            let (v0, v1) = (read(&c, &a0), read(&c, &a1));
+            acc = _mm256_add_ps(_mm256_add_ps(acc, v0), v1);
+        }
+        for p in two.remainder() {
+            acc = _mm256_add_ps(acc, read(&c, &addr(&c, p)));
+        }
+        let mut out = [0f32; LANES];
+        crate::batch::avx2::st(&mut out, acc);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::Texture;
+    use ftq_core::rng::Rng;
+
+    #[test]
+    fn one_level_kernel_is_blur_sum_bit_for_bit() {
+        // A small texture (64^2 texels at level 0, so that many reads wrap around the last row
+        // and column), poses above and below the ground, rays that miss, partial runs.
+        let tex = Texture::procedural(5, 64, 0.01, 0.16).unwrap();
+        let view = TexView::new(&tex);
+        let mut rng = Rng::new(11);
+        let poses: Vec<RayPose> = (0..41)
+            .map(|k| {
+                let q = nalgebra::UnitQuaternion::from_euler_angles(
+                    rng.gauss(0.0, 0.4) + std::f64::consts::PI,
+                    rng.gauss(0.0, 0.4),
+                    rng.uniform() * std::f64::consts::TAU,
+                );
+                let m = q.to_rotation_matrix().into_inner();
+                let r = std::array::from_fn(|i| m[(i / 3, i % 3)] as f32);
+                let z = if k % 11 == 4 {
+                    -0.2
+                } else {
+                    0.3 + 3.0 * rng.uniform()
+                };
+                RayPose {
+                    r,
+                    p: [
+                        (0.64 * rng.uniform()) as f32,
+                        (0.64 * rng.uniform()) as f32,
+                        z as f32,
+                    ],
+                }
+            })
+            .collect();
+        let bearings: Vec<[f32; 3]> = (0..LANES)
+            .map(|i| {
+                if i == 5 {
+                    return [0.0; 3];
+                }
+                let v = nalgebra::Vector3::new(
+                    rng.gauss(0.0, 0.7),
+                    rng.gauss(0.0, 0.7),
+                    if i == 2 { -0.3 } else { 1.0 },
+                )
+                .normalize();
+                [v.x as f32, v.y as f32, v.z as f32]
+            })
+            .collect();
+        let mut edge_reads = 0;
+        for level in 0..tex.num_levels() + 1 {
+            for n in [LANES, 5, 1] {
+                for np in [0, 1, 2, 7, poses.len()] {
+                    let mut bt = Batch::default();
+                    for (i, b) in bearings[..n].iter().enumerate() {
+                        bt.set(&view, i, b, level as f32);
+                    }
+                    let want = blur_sum(&view, &bt, &poses[..np]);
+                    let got = blur_sum_level(&view, &bearings[..n], level, &poses[..np]);
+                    assert_eq!(
+                        got[..n].iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        want[..n].iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        "level {level}, {n} lanes, {np} poses"
+                    );
+                }
+            }
+            // Count the reads on a last row / column of the level (the wrap-around path).
+            let (s, w, _, h, _) = view.level(level);
+            for p in &poses {
+                for b in &bearings {
+                    if let Some((x, y, _, _)) = crate::render::ground_hit(b, p) {
+                        let xi = crate::fastmath::floor_i(x * s - 0.5) & (w - 1);
+                        let yi = crate::fastmath::floor_i(y * s - 0.5) & h;
+                        edge_reads += (xi == w - 1 || yi == h) as usize;
+                    }
+                }
+            }
+        }
+        assert!(edge_reads > 20, "{edge_reads} reads on a level's edge");
+    }
+}
