@@ -29,6 +29,11 @@ pub struct SmootherConfig {
     /// With `solve = "keyframes"`: at most this many frames in a row are left unsolved; the
     /// next one is solved even when it is not a keyframe. Default 4 (at least every 5th frame).
     pub max_unsolved_frames: usize,
+    /// With `solve = "keyframes"`: a keyframe fewer than this many frames after the last solve
+    /// is not solved at once; the solve waits until this many frames have passed (then the
+    /// pending keyframe is solved with the frames since). Bounds the solve rate, e.g. 3 = at most
+    /// every 3rd frame (16.7 Hz at 50 Hz). Default 1 (every keyframe is solved).
+    pub min_solve_interval_frames: usize,
 }
 
 impl Default for SmootherConfig {
@@ -47,6 +52,7 @@ impl Default for SmootherConfig {
             marginalization: Marginalization::default(),
             solve: SolveSchedule::default(),
             max_unsolved_frames: 4,
+            min_solve_interval_frames: 1,
         }
     }
 }
@@ -170,6 +176,9 @@ pub struct SolverConfig {
     /// Initial trust radius (dogleg Delta, LM mu). Default 1.0 (the estimate is predicted
     /// well by the IMU, so steps are small).
     pub initial_trust_radius: f64,
+    /// Stop after an accepted step that decreased the cost by at most this fraction of it (the
+    /// remaining iterations would gain little). Default 1e-8 (`ftq_solver`'s default).
+    pub function_tolerance: f64,
 }
 
 impl Default for SolverConfig {
@@ -180,6 +189,7 @@ impl Default for SolverConfig {
             linear_solver: LinearSolver::Schur,
             max_iterations: 3,
             initial_trust_radius: 1.0,
+            function_tolerance: 1e-8,
         }
     }
 }
@@ -364,6 +374,14 @@ pub struct LandmarkConfig {
     pub prior_sigma_m: f64,
     /// After a solve, observations with a larger reprojection error (px) are removed. Default 10.
     pub max_reprojection_error_px: f64,
+    /// At most this many landmarks enter one optimization (0 = all). Chosen are first those
+    /// the newest frame observes (the pose the caller uses), then those with the most window
+    /// observations (longest tracks: the best-conditioned points and the ones tying the most
+    /// frames together), ties by track id; the others keep their
+    /// positions and are not used by [`crate::smoother::Smoother::solved_landmarks`] until a
+    /// later solve takes them. The linearization, Schur elimination and trial costs scale with
+    /// the observations of the chosen landmarks. Default 0.
+    pub max_solved: usize,
 }
 
 impl Default for LandmarkConfig {
@@ -372,6 +390,7 @@ impl Default for LandmarkConfig {
             min_observations: 2,
             prior_sigma_m: 2.0,
             max_reprojection_error_px: 10.0,
+            max_solved: 0,
         }
     }
 }

@@ -73,8 +73,8 @@ type M9 = SMatrix<f64, 9, 9>;
 type M15x6 = SMatrix<f64, 15, 6>;
 type V15 = SMatrix<f64, 15, 1>;
 
-/// Stopping rules of `ftq_solver::SolverOptions::default()` (the generic path's).
-const FUNCTION_TOLERANCE: f64 = 1e-8;
+/// Stopping rules of `ftq_solver::SolverOptions::default()` (the generic path's; the function
+/// tolerance is [`FastProblem::function_tolerance`]).
 const GRADIENT_TOLERANCE: f64 = 1e-10;
 const STEP_TOLERANCE: f64 = 1e-10;
 
@@ -195,6 +195,8 @@ pub(super) struct FastProblem<'a, C: Camera> {
     pub range_offset: Vector3<f64>,
     pub max_iterations: usize,
     pub initial_trust_radius: f64,
+    /// Stop after an accepted step with a relative cost decrease at most this.
+    pub function_tolerance: f64,
 }
 
 /// The result of a fast solve.
@@ -1040,7 +1042,7 @@ impl<C: Camera> FastProblem<'_, C> {
             let old = cost;
             cost = nc;
             gn = None;
-            if (old - nc).abs() <= FUNCTION_TOLERANCE * old {
+            if (old - nc).abs() <= self.function_tolerance * old {
                 break;
             }
             if sum.iterations < self.max_iterations {

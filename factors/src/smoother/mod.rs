@@ -35,7 +35,11 @@
 //! [`SolveSchedule::Keyframes`] ([`SmootherConfig::solve`]) only at keyframes (and at least every
 //! `max_unsolved_frames + 1`-th frame), the frames in between keeping their IMU prediction
 //! ([`FrameEstimate::solved`] false) for the caller to refine by a motion-only solve against
-//! [`Smoother::solved_landmarks`]. Landmarks
+//! [`Smoother::solved_landmarks`]; [`SmootherConfig::min_solve_interval_frames`] defers a
+//! keyframe's solve until that many frames have passed since the previous one (a bound on the
+//! solve rate). [`LandmarkConfig::max_solved`] caps the landmarks of one optimization (the newest
+//! frame's first, then the longest tracks), [`SolverConfig::function_tolerance`] stops the
+//! dogleg after a step that decreased the cost by less than that fraction. Landmarks
 //! enter the optimization once seen in [`LandmarkConfig::min_observations`] frames; after the
 //! solve, observations behind the camera or with large reprojection errors are removed.
 //!

@@ -235,6 +235,113 @@ fn keyframe_schedule_solves_only_keyframes() {
     );
 }
 
+/// Solves of the window during a run: (frame index, landmarks, accepted steps) of each solve,
+/// the unsolved frames that were keyframes, and the run's position RMSE.
+fn solves(data: &SyntheticRun, cfg: SmootherConfig) -> (Vec<(usize, usize, usize)>, usize, f64) {
+    let (camera, ext) = reference_camera();
+    let mut sm = Smoother::new(
+        cfg,
+        camera.clone(),
+        ext,
+        data.frames[0].truth,
+        ImuBias::default(),
+    )
+    .unwrap();
+    let mut init = ground_plane_initializer(camera, ext);
+    let (mut out, mut deferred, mut se) = (Vec::new(), 0, 0.0);
+    for (i, f) in data.frames.iter().enumerate() {
+        let est = sm.add_frame(&f.input(), &mut init).unwrap();
+        se += (est.state.p_BinW - f.truth.p_BinW).norm_squared();
+        if est.solved {
+            let acc = est.summary.map_or(0, |s| s.accepted_steps);
+            out.push((i, est.landmarks, acc));
+            assert!(sm.solved_landmarks().count() <= est.landmarks);
+        } else if est.keyframe {
+            deferred += 1;
+        }
+    }
+    (out, deferred, (se / data.frames.len() as f64).sqrt())
+}
+
+/// `min_solve_interval_frames` defers keyframes: solves are at least that many frames apart
+/// once the window has solved landmarks, fewer than with every keyframe solved, and the run
+/// stays about as accurate (the frames in between keep the IMU prediction).
+#[test]
+fn minimum_solve_interval_defers_keyframes() {
+    let data = scenario(4.0);
+    let base = SmootherConfig {
+        solve: SolveSchedule::Keyframes,
+        max_unsolved_frames: 5,
+        ..SmootherConfig::default()
+    };
+    let (every_kf, deferred0, rmse0) = solves(&data, base.clone());
+    assert_eq!(deferred0, 0, "interval 1 defers nothing");
+    let (spaced, deferred, rmse) = solves(
+        &data,
+        SmootherConfig {
+            min_solve_interval_frames: 6,
+            ..base
+        },
+    );
+    eprintln!(
+        "solves {} -> {}, deferred keyframes {deferred}, rmse {rmse0:.4} -> {rmse:.4}",
+        every_kf.len(),
+        spaced.len()
+    );
+    assert!(deferred > 0);
+    assert!(spaced.len() < every_kf.len());
+    // after the start (first solves while the window has no solved landmarks)
+    let gaps: Vec<usize> = spaced
+        .windows(2)
+        .filter(|w| w[0].0 >= 10)
+        .map(|w| w[1].0 - w[0].0)
+        .collect();
+    assert!(!gaps.is_empty() && gaps.iter().all(|&g| g == 6), "{gaps:?}");
+    assert!(rmse < 1.5 * rmse0 + 0.01, "{rmse} vs {rmse0}");
+    let bad = SmootherConfig {
+        min_solve_interval_frames: 0,
+        ..SmootherConfig::default()
+    };
+    let (camera, ext) = reference_camera();
+    let e = Smoother::new(bad, camera, ext, data.frames[0].truth, ImuBias::default()).err();
+    assert!(matches!(e, Some(SmootherError::Config(m)) if m.contains("min_solve_interval")));
+}
+
+/// `landmarks.max_solved` caps the landmarks of each optimization (and the solved landmarks
+/// the caller sees) without losing the track.
+#[test]
+fn landmark_cap_bounds_each_solve() {
+    let data = scenario(3.0);
+    let (all, _, rmse_all) = solves(&data, SmootherConfig::default());
+    let mut cfg = SmootherConfig::default();
+    cfg.landmarks.max_solved = 25;
+    let (capped, _, rmse) = solves(&data, cfg);
+    let most = all.iter().map(|s| s.1).max().unwrap();
+    eprintln!("landmarks per solve up to {most} -> 25; rmse {rmse_all:.4} -> {rmse:.4}");
+    assert!(most > 25);
+    assert!(capped.iter().all(|s| s.1 <= 25));
+    assert!(capped.iter().filter(|s| s.1 == 25).count() > capped.len() / 2);
+    assert!(rmse < 0.05, "{rmse}");
+}
+
+/// `solver.function_tolerance = 1`: every solve stops after its first accepted step (the
+/// default keeps iterating up to the budget).
+#[test]
+fn function_tolerance_stops_after_a_small_decrease() {
+    let data = scenario(1.0);
+    let (full, _, _) = solves(&data, SmootherConfig::default());
+    assert!(full.iter().any(|s| s.2 >= 2));
+    let mut cfg = SmootherConfig::default();
+    cfg.solver.function_tolerance = 1.0;
+    let (early, _, rmse) = solves(&data, cfg.clone());
+    assert!(early.iter().all(|s| s.2 <= 1));
+    assert!(rmse < 0.05, "{rmse}");
+    cfg.solver.function_tolerance = f64::NAN;
+    let (camera, ext) = reference_camera();
+    let e = Smoother::new(cfg, camera, ext, data.frames[0].truth, ImuBias::default()).err();
+    assert!(matches!(e, Some(SmootherError::Config(m)) if m.contains("function_tolerance")));
+}
+
 #[test]
 fn bad_input_is_an_error() {
     let data = scenario(0.1);

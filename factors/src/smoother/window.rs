@@ -232,6 +232,9 @@ pub struct Smoother<C: Camera + 'static> {
     last_imu: Option<ImuSample>,
     /// Frames added in a row without a solve ([`SolveSchedule::Keyframes`]).
     unsolved: usize,
+    /// A keyframe arrived since the last solve but was deferred by
+    /// [`SmootherConfig::min_solve_interval_frames`].
+    pending_keyframe: bool,
     /// Buffers of the fast backend, kept across updates.
     workspace: FastWorkspace,
 }
@@ -254,6 +257,17 @@ impl<C: Camera + 'static> Smoother<C> {
             return Err(SmootherError::Config(
                 "solver.max_iterations must be positive".into(),
             ));
+        }
+        if config.min_solve_interval_frames == 0 {
+            return Err(SmootherError::Config(
+                "min_solve_interval_frames must be at least 1".into(),
+            ));
+        }
+        let ft = config.solver.function_tolerance;
+        if !(ft.is_finite() && ft >= 0.0) {
+            return Err(SmootherError::Config(format!(
+                "solver.function_tolerance = {ft} must be finite and >= 0"
+            )));
         }
         for (name, v) in [
             ("reprojection.sigma_px", config.reprojection.sigma_px),
@@ -305,6 +319,7 @@ impl<C: Camera + 'static> Smoother<C> {
             prior: None,
             last_imu: None,
             unsolved: 0,
+            pending_keyframe: false,
             workspace: FastWorkspace::default(),
         })
     }
@@ -459,8 +474,11 @@ impl<C: Camera + 'static> Smoother<C> {
         // 5. Solve (or, on a non-keyframe with `solve = "keyframes"`, keep the prediction).
         let t_solve = std::time::Instant::now();
         let newest = self.frames.back().expect("frame just added");
+        // a keyframe (this one or a deferred one) is solved once the minimum interval passed
+        let keyframe_pending = self.pending_keyframe || newest.keyframe;
+        let due = keyframe_pending && self.unsolved + 1 >= self.config.min_solve_interval_frames;
         let skip = self.config.solve == SolveSchedule::Keyframes
-            && !newest.keyframe
+            && !due
             && self.frames.len() > 1
             && self.unsolved < self.config.max_unsolved_frames;
         // observations of solved landmarks: too few (e.g. right after the start, before a solve
@@ -476,11 +494,12 @@ impl<C: Camera + 'static> Smoother<C> {
         };
         if skip && n >= self.config.keyframe.min_tracked {
             self.unsolved += 1;
+            self.pending_keyframe = keyframe_pending;
             return Ok(FrameEstimate {
                 t_ns: newest.t_ns,
                 state: newest.state,
                 bias: newest.bias,
-                keyframe: false,
+                keyframe: newest.keyframe,
                 solved: false,
                 frames: self.frames.len(),
                 landmarks: n,
@@ -494,6 +513,7 @@ impl<C: Camera + 'static> Smoother<C> {
             });
         }
         self.unsolved = 0;
+        self.pending_keyframe = false;
         let (summary, fast_summary, counts, pixel_errors) = self.solve()?;
         let t_post = std::time::Instant::now();
         self.cull(pixel_errors.as_deref());
@@ -799,6 +819,21 @@ impl<C: Camera + 'static> Smoother<C> {
             .filter(|(_, l)| l.n_obs >= min_obs)
             .map(|(id, _)| *id)
             .collect();
+        let cap = cfg.landmarks.max_solved;
+        if cap > 0 && ids.len() > cap {
+            // the newest frame's landmarks first, then the longest tracks, ties by track id
+            let newest = self.frames.back().expect("window not empty");
+            let seen: std::collections::HashSet<u64, BuildHasherDefault<IdHasher>> =
+                newest.obs.iter().map(|(id, _)| *id).collect();
+            ids.sort_unstable_by_key(|id| {
+                (
+                    !seen.contains(id),
+                    std::cmp::Reverse(self.landmarks[id].n_obs),
+                    *id,
+                )
+            });
+            ids.truncate(cap);
+        }
         ids.sort_unstable();
         for l in self.landmarks.values_mut() {
             l.slot = usize::MAX;
@@ -884,6 +919,7 @@ impl<C: Camera + 'static> Smoother<C> {
                 range_offset: offset,
                 max_iterations: cfg.solver.max_iterations,
                 initial_trust_radius: cfg.solver.initial_trust_radius,
+                function_tolerance: cfg.solver.function_tolerance,
             };
             let sol = problem.solve(&mut self.workspace);
             let s = sol.summary;
@@ -970,6 +1006,7 @@ impl<C: Camera + 'static> Smoother<C> {
                 },
                 max_iterations: cfg.solver.max_iterations,
                 initial_trust_radius: cfg.solver.initial_trust_radius,
+                function_tolerance: cfg.solver.function_tolerance,
                 ..Default::default()
             };
             let summary = optimize(&graph, &mut values, &options)?;
