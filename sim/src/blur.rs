@@ -16,33 +16,73 @@
 //!   shift by `log2 w` (the level's power-of-two width) instead of a 32-bit multiply;
 //! - the bottom row of the 2 x 2 texels is `w` texels after the top row except on the level's
 //!   last row, so one index per lane serves both rows (two 64-bit loads of adjacent texel pairs
-//!   per lane); lanes on the last row or column (wrap-around) take the four-index path;
-//! - two poses per step: both poses' address arithmetic first, then both poses' texel loads and
-//!   blends, so the out-of-order core has two independent load chains in flight (one pose's
-//!   chain, division, floors, index store and reload, loads, is longer than the core's window
-//!   fills with one pose's work).
+//!   per lane); lanes on the last row or column (wrap-around) take the four-index path, out of
+//!   line;
+//! - `floor` by the rounding instruction (`u - floor(u)` without a conversion back);
+//! - the bearings from a table of lane arrays ([`BearingLanes`]): three loads per run of eight
+//!   pixels instead of a transposition.
+//!
+//! Tried without a measurable change (`examples/frame_speed.rs`, the kernel is not limited by
+//! one chain's latency): two poses per step (both poses' addresses, then both poses' loads) and
+//! all of a run's addresses staged on the stack before its texel loads.
 
 use crate::batch::{Batch, LANES, TexView, blur_sum};
 use crate::render::RayPose;
 
-/// Sum over `poses` of the reflectance that each of the lanes of bearings `b` (at most eight;
-/// the missing lanes' sums are meaningless) sees, read from mip level `level` (clamped to the
-/// coarsest): `blur_sum` of the batch `Batch::set(tex, i, &b[i], level as f32)`, bit for bit.
+/// A camera's bearing table as three arrays (x, y, z components, pixel order), padded with
+/// [`LANES`] zero bearings so that a run of eight lanes can start at any pixel.
+#[derive(Debug, Clone)]
+pub struct BearingLanes {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+}
+
+impl BearingLanes {
+    /// The table of bearings `b` (one per pixel).
+    pub fn new(b: &[[f32; 3]]) -> Self {
+        let pad = |i: usize| {
+            b.iter()
+                .map(|v| v[i])
+                .chain(std::iter::repeat_n(0.0, LANES))
+                .collect()
+        };
+        BearingLanes {
+            x: pad(0),
+            y: pad(1),
+            z: pad(2),
+        }
+    }
+
+    /// Pixels `k..k + LANES` (zero bearings past the end of the table).
+    ///
+    /// # Panics
+    /// If `k` is past the end of the table.
+    pub fn run(&self, k: usize) -> [&[f32; LANES]; 3] {
+        fn r(v: &[f32], k: usize) -> &[f32; LANES] {
+            v[k..k + LANES].try_into().expect("eight lanes")
+        }
+        [r(&self.x, k), r(&self.y, k), r(&self.z, k)]
+    }
+}
+
+/// Sum over `poses` of the reflectance that each of the eight lanes of bearings `b` (x, y and
+/// z components) sees, read from mip level `level` (clamped to the coarsest): `blur_sum` of the
+/// batch `Batch::set(tex, i, &[b[0][i], b[1][i], b[2][i]], level as f32)`, bit for bit.
 pub fn blur_sum_level(
     tex: &TexView,
-    b: &[[f32; 3]],
+    b: [&[f32; LANES]; 3],
     level: usize,
     poses: &[RayPose],
 ) -> [f32; LANES] {
-    debug_assert!(b.len() <= LANES);
     #[cfg(target_arch = "x86_64")]
     if crate::batch::use_avx2() {
         // SAFETY: the CPU has AVX2.
         return unsafe { avx2::blur_level(tex, b, level, poses) };
     }
     let mut bt = Batch::default();
-    for (i, b) in b.iter().enumerate() {
-        bt.set(tex, i, b, level as f32);
+    for i in 0..LANES {
+        bt.set(tex, i, &[b[0][i], b[1][i], b[2][i]], level as f32);
     }
     blur_sum(tex, &bt, poses)
 }
@@ -83,15 +123,6 @@ mod avx2 {
         miss: __m256,
     }
 
-    /// `fastmath::floor_i` for |x| < 2^31 (other lanes give in-range garbage after masking).
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn floor_i(x: __m256) -> __m256i {
-        let i = _mm256_cvttps_epi32(x);
-        let lt = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(x, _mm256_cvtepi32_ps(i)));
-        _mm256_add_epi32(i, lt)
-    }
-
     /// Ray / ground intersection and the bilinear read's addresses and weights at `pose`.
     #[inline]
     #[target_feature(enable = "avx2")]
@@ -113,9 +144,12 @@ mod avx2 {
         let half = _mm256_set1_ps(0.5);
         let x = _mm256_sub_ps(_mm256_mul_ps(hx, c.s), half);
         let y = _mm256_sub_ps(_mm256_mul_ps(hy, c.s), half);
-        let (xi, yi) = (floor_i(x), floor_i(y));
-        let fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(xi));
-        let fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(yi));
+        // `floor_i` and `u - floor_i(u)` of the other kernels: the same values for |u| < 2^31
+        // (every ray that meets the ground below ~10 km of altitude), fewer operations.
+        let (xf, yf) = (_mm256_floor_ps(x), _mm256_floor_ps(y));
+        let (xi, yi) = (_mm256_cvttps_epi32(xf), _mm256_cvttps_epi32(yf));
+        let fx = _mm256_sub_ps(x, xf);
+        let fy = _mm256_sub_ps(y, yf);
         let xa = _mm256_and_si256(xi, c.wm);
         let ym = _mm256_and_si256(yi, c.hm);
         let idx = _mm256_add_epi32(_mm256_add_epi32(_mm256_sll_epi32(ym, c.lw), c.off), xa);
@@ -150,32 +184,35 @@ mod avx2 {
         _mm256_set_ps(g(7), g(6), g(5), g(4), g(3), g(2), g(1), g(0))
     }
 
-    /// The four texels `(a, b, c, e)` (top-left, top-right, bottom-left, bottom-right) per lane.
+    /// [`texels`] when some lane is on the level's last row or column: four indices per lane
+    /// with the wrap-around (out of line, so that the common path stays small and inlined).
+    #[cold]
+    #[inline(never)]
+    #[target_feature(enable = "avx2")]
+    fn texels_edge(c: &Consts, a: &Addr) -> [__m256; 4] {
+        let one = _mm256_set1_epi32(1);
+        let xa = _mm256_and_si256(a.xi, c.wm);
+        let xb = _mm256_and_si256(_mm256_add_epi32(a.xi, one), c.wm);
+        let rows =
+            |y: __m256i| _mm256_add_epi32(_mm256_sll_epi32(_mm256_and_si256(y, c.hm), c.lw), c.off);
+        let (ya, yb) = (rows(a.yi), rows(_mm256_add_epi32(a.yi, one)));
+        [
+            gather(c.data, _mm256_add_epi32(ya, xa)),
+            gather(c.data, _mm256_add_epi32(ya, xb)),
+            gather(c.data, _mm256_add_epi32(yb, xa)),
+            gather(c.data, _mm256_add_epi32(yb, xb)),
+        ]
+    }
+
+    /// The four texels `(a, b, c, e)` (top-left, top-right, bottom-left, bottom-right) per lane
+    /// from the top-left indices `k`, none on its level's last row or column.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn texels(c: &Consts, a: &Addr) -> (__m256, __m256, __m256, __m256) {
-        if a.edge {
-            let one = _mm256_set1_epi32(1);
-            let xa = _mm256_and_si256(a.xi, c.wm);
-            let xb = _mm256_and_si256(_mm256_add_epi32(a.xi, one), c.wm);
-            let rows = |y: __m256i| {
-                _mm256_add_epi32(_mm256_sll_epi32(_mm256_and_si256(y, c.hm), c.lw), c.off)
-            };
-            let (ya, yb) = (rows(a.yi), rows(_mm256_add_epi32(a.yi, one)));
-            return (
-                gather(c.data, _mm256_add_epi32(ya, xa)),
-                gather(c.data, _mm256_add_epi32(ya, xb)),
-                gather(c.data, _mm256_add_epi32(yb, xa)),
-                gather(c.data, _mm256_add_epi32(yb, xb)),
-            );
-        }
-        let mut k = [0i32; LANES];
-        // SAFETY: eight i32.
-        unsafe { _mm256_storeu_si256(k.as_mut_ptr() as *mut __m256i, a.idx) };
+    fn texels(c: &Consts, k: &[i32; LANES]) -> (__m256, __m256, __m256, __m256) {
         let base = c.data.as_ptr();
-        // SAFETY: no lane is on its level's last row or column (`edge` is false), so with the
-        // level's offset `off`, `k = off + y w + x` with `y < h - 1`, `x < w - 1`: `k`, `k + 1`,
-        // `k + w` and `k + w + 1` are texels of the level, inside `data`.
+        // SAFETY: no lane is on its level's last row or column (the callers' `edge` check), so
+        // with the level's offset `off`, `k = off + y w + x` with `y < h - 1`, `x < w - 1`:
+        // `k`, `k + 1`, `k + w` and `k + w + 1` are texels of the level, inside `data`.
         let q = |i: usize, d: usize| unsafe {
             debug_assert!(k[i] as usize + d + 1 < c.data.len());
             std::ptr::read_unaligned(base.add(k[i] as usize + d) as *const i64)
@@ -194,36 +231,45 @@ mod avx2 {
         (ta, tb, tc, te)
     }
 
-    /// The bilinear read at `a` (the mean where the ray misses).
+    /// The bilinear blend of the texels with weights `fx`, `fy`; the mean where `miss`.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn read(c: &Consts, a: &Addr) -> __m256 {
-        let (ta, tb, tc, te) = texels(c, a);
-        let top = _mm256_add_ps(ta, _mm256_mul_ps(_mm256_sub_ps(tb, ta), a.fx));
-        let bot = _mm256_add_ps(tc, _mm256_mul_ps(_mm256_sub_ps(te, tc), a.fx));
-        let v = _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), a.fy));
-        _mm256_blendv_ps(v, c.mean, a.miss)
+    fn blend(
+        c: &Consts,
+        (ta, tb, tc, te): (__m256, __m256, __m256, __m256),
+        fx: __m256,
+        fy: __m256,
+        miss: __m256,
+    ) -> __m256 {
+        let top = _mm256_add_ps(ta, _mm256_mul_ps(_mm256_sub_ps(tb, ta), fx));
+        let bot = _mm256_add_ps(tc, _mm256_mul_ps(_mm256_sub_ps(te, tc), fx));
+        let v = _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), fy));
+        _mm256_blendv_ps(v, c.mean, miss)
+    }
+
+    /// The bilinear read at `a` when some lane is on its level's edge.
+    #[inline(never)]
+    #[target_feature(enable = "avx2")]
+    fn read_edge(c: &Consts, a: &Addr) -> __m256 {
+        let [ta, tb, tc, te] = texels_edge(c, a);
+        blend(c, (ta, tb, tc, te), a.fx, a.fy, a.miss)
     }
 
     /// AVX2 build of [`super::blur_sum_level`].
     #[target_feature(enable = "avx2")]
     pub(super) fn blur_level(
         tex: &TexView,
-        b: &[[f32; 3]],
+        b: [&[f32; LANES]; 3],
         level: usize,
         poses: &[RayPose],
     ) -> [f32; LANES] {
-        let (mut bx, mut by, mut bz) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
-        for (i, b) in b.iter().enumerate() {
-            (bx[i], by[i], bz[i]) = (b[0], b[1], b[2]);
-        }
         let (s, w, wm, hm, off) = tex.level(level);
         debug_assert!(w > 0 && (w as u32).is_power_of_two());
         let c = Consts {
             data: tex.texels(),
-            bx: crate::batch::avx2::ld(&bx),
-            by: crate::batch::avx2::ld(&by),
-            bz: crate::batch::avx2::ld(&bz),
+            bx: crate::batch::avx2::ld(b[0]),
+            by: crate::batch::avx2::ld(b[1]),
+            bz: crate::batch::avx2::ld(b[2]),
             s: _mm256_set1_ps(s),
             wm: _mm256_set1_epi32(wm),
             hm: _mm256_set1_epi32(hm),
@@ -233,14 +279,17 @@ mod avx2 {
             mean: _mm256_set1_ps(tex.mean()),
         };
         let mut acc = _mm256_setzero_ps();
-        let mut two = poses.chunks_exact(2);
-        for pp in &mut two {
-            let (a0, a1) = (addr(&c, &pp[0]), addr(&c, &pp[1]));
-            let (v0, v1) = (read(&c, &a0), read(&c, &a1));
-            acc = _mm256_add_ps(_mm256_add_ps(acc, v0), v1);
-        }
-        for p in two.remainder() {
-            acc = _mm256_add_ps(acc, read(&c, &addr(&c, p)));
+        for p in poses {
+            let a = addr(&c, p);
+            let v = if a.edge {
+                read_edge(&c, &a)
+            } else {
+                let mut k = [0i32; LANES];
+                // SAFETY: eight i32.
+                unsafe { _mm256_storeu_si256(k.as_mut_ptr() as *mut __m256i, a.idx) };
+                blend(&c, texels(&c, &k), a.fx, a.fy, a.miss)
+            };
+            acc = _mm256_add_ps(acc, v);
         }
         let mut out = [0f32; LANES];
         crate::batch::avx2::st(&mut out, acc);
@@ -302,19 +351,26 @@ mod tests {
         let mut edge_reads = 0;
         for level in 0..tex.num_levels() + 1 {
             for n in [LANES, 5, 1] {
+                // `n` bearings, zero bearings after them (the table's padding).
+                let mut b = bearings.clone();
+                b[n..].fill([0.0; 3]);
+                let lanes = BearingLanes::new(&b);
                 for np in [0, 1, 2, 7, poses.len()] {
                     let mut bt = Batch::default();
-                    for (i, b) in bearings[..n].iter().enumerate() {
+                    for (i, b) in b.iter().enumerate() {
                         bt.set(&view, i, b, level as f32);
                     }
                     let want = blur_sum(&view, &bt, &poses[..np]);
-                    let got = blur_sum_level(&view, &bearings[..n], level, &poses[..np]);
+                    let got = blur_sum_level(&view, lanes.run(0), level, &poses[..np]);
                     assert_eq!(
-                        got[..n].iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                        want[..n].iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        got.map(f32::to_bits),
+                        want.map(f32::to_bits),
                         "level {level}, {n} lanes, {np} poses"
                     );
                 }
+                // A run that starts in the padding sees zero bearings (the mean).
+                let pad = blur_sum_level(&view, lanes.run(LANES), level, &poses[..1]);
+                assert!(pad.iter().all(|&v| v == view.mean()), "{pad:?}");
             }
             // Count the reads on a last row / column of the level (the wrap-around path).
             let (s, w, _, h, _) = view.level(level);

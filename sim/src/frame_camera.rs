@@ -74,7 +74,7 @@
 //! is capped (the usual machine-vision AE policy).
 
 use crate::batch::{Batch, LANES, TexView, blur_sum, blur_sum_lods, lods};
-use crate::blur::blur_sum_level;
+use crate::blur::{BearingLanes, blur_sum_level};
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::fastmath::floor_i;
 use crate::normal::fill_normals;
@@ -265,6 +265,8 @@ pub struct FrameCamera {
     gain_db: f64,
     frame_index: u64,
     tiles: TileGrid,
+    /// The bearing table as lane arrays, for the blurred tiles' kernel.
+    bearing_lanes: BearingLanes,
     last_stats: Option<FrameStats>,
 }
 
@@ -275,6 +277,7 @@ impl FrameCamera {
         let geom = CameraGeometry::new(info)?;
         Ok(FrameCamera {
             tiles: TileGrid::new(&geom, params.tile_px),
+            bearing_lanes: BearingLanes::new(&geom.bearings),
             exposure_s: params.fixed_exposure_s,
             gain_db: params.fixed_gain_db.min(params.gain_max_db),
             params,
@@ -375,6 +378,7 @@ impl FrameCamera {
         let view = TexView::new(tex);
         let ts = grid.tile_px;
         let blur_trilinear = self.params.blur_trilinear;
+        let blanes = &self.bearing_lanes;
         out.par_chunks_mut(ts * w)
             .enumerate()
             .for_each(|(j, rows)| {
@@ -409,8 +413,7 @@ impl FrameCamera {
                             while x < x0 + tw {
                                 let nl = (x0 + tw - x).min(LANES);
                                 let k = y * w + x;
-                                let acc =
-                                    blur_sum_level(&view, &geom.bearings[k..k + nl], level, poses);
+                                let acc = blur_sum_level(&view, blanes.run(k), level, poses);
                                 for l in 0..nl {
                                     rows[(y - y0) * w + x + l] = acc[l] * inv;
                                 }
