@@ -86,9 +86,12 @@ use std::collections::HashMap;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum BackendKind {
-    /// Per-frame Gauss-Newton on position + yaw against the ground-plane landmarks.
+    /// Per-frame Gauss-Newton on position + yaw against the ground-plane landmarks (the
+    /// default until 2026-12-14; cheaper, less accurate on the square logs).
     GroundPose,
-    /// The ftq-factors keyframe sliding-window smoother (IMU, reprojection, range factors).
+    /// The ftq-factors keyframe sliding-window smoother (IMU, reprojection, range factors),
+    /// solved at 5 Hz with motion-only poses in between ([`default_smoother_config`]). The
+    /// default.
     Smoother,
 }
 
@@ -111,7 +114,7 @@ pub enum UnsolvedPose {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VioConfig {
-    /// Pose back-end.
+    /// Pose back-end. Default `smoother`.
     pub backend: BackendKind,
     /// Configuration of the sliding-window smoother (`backend = "smoother"`): window, solver,
     /// every factor weight, `range_factor.enabled` for the range ablation. Keys left out take
@@ -177,7 +180,7 @@ pub struct VioConfig {
 impl Default for VioConfig {
     fn default() -> Self {
         VioConfig {
-            backend: BackendKind::GroundPose,
+            backend: BackendKind::Smoother,
             smoother: default_smoother_config(),
             unsolved_pose: UnsolvedPose::MotionOnly,
             enabled: true,
@@ -223,10 +226,19 @@ impl Default for VioConfig {
 ///   four square logs and the 30 s spinning hover this was as accurate or more (ATE 0.061 /
 ///   0.086 / 0.038 / 0.039 / 0.0088 m against 0.061 / 0.090 / 0.055 / 0.055 / 0.0122 m) at
 ///   0.3-0.46 instead of 1.0-1.35 ms on-CPU per frame (estimator README, "Solving at
-///   keyframes").
+///   keyframes");
+/// - `min_solve_interval_frames = 10`, `max_unsolved_frames = 9` (1 and 4): a keyframe is
+///   solved at the earliest 10 frames after the previous solve (5 Hz at 50 Hz; sooner only
+///   when the new frame sees fewer than `keyframe.min_tracked` solved landmarks), and at least
+///   every 10th frame is solved; the motion-only poses in between carry the trajectory. On the
+///   two frame square logs and the 30 s frame hover: ATE 0.0589 / 0.0773 / 0.0079 m against
+///   0.0598 / 0.0846 / 0.0081 m with every keyframe solved, back-end on-CPU 0.13-0.16 instead
+///   of 0.36-0.41 ms per frame (estimator README, "Solving at 5 Hz").
 pub fn default_smoother_config() -> ftq_factors::smoother::SmootherConfig {
     let mut c = ftq_factors::smoother::SmootherConfig {
         solve: ftq_factors::smoother::SolveSchedule::Keyframes,
+        min_solve_interval_frames: 10,
+        max_unsolved_frames: 9,
         ..Default::default()
     };
     c.solver.max_iterations = 2;
@@ -503,16 +515,27 @@ pub fn prior_at(prior: &StateEstimate, t_ns: Nanos) -> StateEstimate {
 /// cos(phi)` above the ground, the plane is `z_g = s_z - h`; the camera centre is
 /// `c = p + R p_CinB`, the ray `d = R R_BC b_C`, and the landmark `c + lambda d` with
 /// `lambda = (z_g - c_z) / d_z > 0`.
+///
+/// Without a height (no range reading) the track waits for a frame with one, unless
+/// `default_depth_m` is given (`vio.use_range = false`: the smoother never gets a range): then
+/// the landmark starts at that distance along the ray, `c + d default_depth_m / |d|`, as in the
+/// `ground_pose` back-end; the IMU (and the landmark prior at that guess) then carry the scale.
 pub fn ground_initializer<'a, C: ftq_core::camera::Camera>(
     camera: &'a C,
     ext: &'a Extrinsic,
     offset: &'a Vector3<f64>,
+    default_depth_m: Option<f64>,
 ) -> impl FnMut(&ftq_factors::smoother::LandmarkRequest) -> Option<Vector3<f64>> + 'a {
     move |req| {
-        let h = req.height_m?;
         let b_c = camera.unproject(&req.pixel)?;
         let r = &req.state.R_WB;
         let p = &req.state.p_BinW;
+        let Some(h) = req.height_m else {
+            let depth = default_depth_m?;
+            let c = p + r * ext.p_CinB;
+            let d = r * ext.R_BC * b_c;
+            return Some(c + d * (depth / d.norm().max(1e-9)));
+        };
         let z_g = p.z + (r * offset).z - h;
         let c = p + r * ext.p_CinB;
         let d = r * ext.R_BC * b_c;
@@ -1011,7 +1034,9 @@ impl VioPipeline {
         };
         let offset = Vector3::from(self.smoother_cfg.range_factor.offset_in_body);
         let camera = self.camera.clone();
-        let mut initializer = ground_initializer(camera.as_ref(), &ext_imu, &offset);
+        let no_range_depth = (!self.cfg.use_range).then_some(self.cfg.default_depth_m);
+        let mut initializer =
+            ground_initializer(camera.as_ref(), &ext_imu, &offset, no_range_depth);
         let res = self
             .smoother
             .as_mut()
@@ -1333,12 +1358,25 @@ mod tests {
             },
             height_m: Some(h),
         };
-        let mut init = ground_initializer(&cam, &ext_imu, &o);
+        let mut init = ground_initializer(&cam, &ext_imu, &o, None);
         let l_est = init(&req).unwrap();
         assert!((l_est - l_true).norm() < 1e-6, "{l_est:?} vs {l_true:?}");
         let zero = Vector3::zeros();
-        let mut init0 = ground_initializer(&cam, &ext_imu, &zero);
+        let mut init0 = ground_initializer(&cam, &ext_imu, &zero, None);
         assert!((init0(&req).unwrap() - l_true).norm() > 0.01);
+        // without a height: no landmark, unless a default depth is given (vio.use_range =
+        // false), then one on the same ray at that distance from the camera
+        let no_h = LandmarkRequest {
+            height_m: None,
+            ..req
+        };
+        assert!(init(&no_h).is_none());
+        let mut init_d = ground_initializer(&cam, &ext_imu, &o, Some(2.0));
+        let l_d = init_d(&no_h).unwrap();
+        assert!(((l_d - c).norm() - 2.0).abs() < 1e-9, "{l_d:?}");
+        let (u, v) = ((l_d - c).normalize(), (l_true - c).normalize());
+        assert!(u.dot(&v) > 1.0 - 1e-12, "{u:?} vs {v:?}");
+        assert!((init_d(&req).unwrap() - l_true).norm() < 1e-6);
 
         // ground_pose: the equivalent range from the c.g. for the frontends' triangulation.
         let b = pc.normalize();

@@ -32,6 +32,7 @@ fn run_with(
     replay(&s, est, &ReplayOptions::default()).unwrap()
 }
 
+/// The default configuration (the sliding-window smoother back-end, solved at 5 Hz).
 #[test]
 fn frames_spinning_hover() {
     let rep = run(FrontendKind::Frames, 3.0);
@@ -41,6 +42,10 @@ fn frames_spinning_hover() {
     assert!(sc.ate_m < 0.10, "ATE {}", sc.ate_m);
     assert!(sc.yaw_err_max_deg < 10.0, "yaw {}", sc.yaw_err_max_deg);
     check_timing(&rep);
+    let w = rep.timing.vio.smoother_work;
+    assert!(rep.timing.vio.smoother_solve_s > 0.0, "{:?}", rep.timing);
+    // solved at 5 Hz (plus the start): most frames get a motion-only pose
+    assert!(w.updates > 0 && w.unsolved > 3 * w.updates, "{w:?}");
 }
 
 /// The stage times are filled and partition the replay's wall time.
@@ -84,20 +89,26 @@ fn events_spinning_hover() {
     check_timing(&rep);
 }
 
+/// The `ground_pose` back-end (the default before 2026-12-14).
 #[test]
-fn frames_spinning_hover_with_the_sliding_window_smoother() {
+fn frames_spinning_hover_with_the_ground_pose_back_end() {
     let rep = run_with(FrontendKind::Frames, 3.0, |c| {
-        c.vio.backend = ftq_estimator::pipeline::BackendKind::Smoother;
+        c.vio.backend = ftq_estimator::pipeline::BackendKind::GroundPose;
     });
     let sc = rep.score.unwrap();
-    eprintln!("smoother: {sc:?}\n{:?}\n{:?}", rep.stats, rep.vio_timings);
-    assert!(rep.stats.vio_poses > 50, "{:?}", rep.stats);
+    eprintln!(
+        "ground_pose: {sc:?}\n{:?}\n{:?}",
+        rep.stats, rep.vio_timings
+    );
+    assert!(rep.stats.vio_poses > 80, "{:?}", rep.stats);
     assert!(sc.ate_m < 0.10, "ATE {}", sc.ate_m);
+    assert!(sc.yaw_err_max_deg < 10.0, "yaw {}", sc.yaw_err_max_deg);
     check_timing(&rep);
-    assert!(rep.timing.vio.smoother_solve_s > 0.0, "{:?}", rep.timing);
+    assert_eq!(rep.timing.vio.smoother_solve_s, 0.0, "{:?}", rep.timing);
 }
 
-/// `vio.smoother.solve = "keyframes"`: the smoother solves its window only at keyframes; the
+/// `vio.smoother.solve = "keyframes"`: the smoother solves its window only at keyframes (with
+/// the estimator's defaults at most every 10th frame, `min_solve_interval_frames`); the
 /// frames in between still get a pose (motion-only solve against the solved landmarks), about
 /// as accurate as the solved frames'. The pipeline is fed directly (IMU, range, frames in time
 /// order, ground truth at the frame time as the prior) so that every pose can be compared with
