@@ -26,7 +26,7 @@
 //! one chain's latency): two poses per step (both poses' addresses, then both poses' loads) and
 //! all of a run's addresses staged on the stack before its texel loads.
 
-use crate::batch::{Batch, LANES, TexView, blur_sum};
+use crate::batch::{LANES, TexView};
 use crate::render::RayPose;
 
 /// A camera's bearing table as three arrays (x, y, z components, pixel order), padded with
@@ -66,25 +66,98 @@ impl BearingLanes {
     }
 }
 
-/// Sum over `poses` of the reflectance that each of the eight lanes of bearings `b` (x, y and
-/// z components) sees, read from mip level `level` (clamped to the coarsest): `blur_sum` of the
-/// batch `Batch::set(tex, i, &[b[0][i], b[1][i], b[2][i]], level as f32)`, bit for bit.
+/// One pose's ray / ground intersection for one mip level, as a homography of the bearing:
+/// the level's texel coordinates of the ground point seen along bearing `b` are
+/// `u = (A . b) / (C . b)`, `v = (B . b) / (C . b)`, with `C` the third row of `R_WC` (so `C . b
+/// = d_z`), `A = (s p_x - 1/2) C - s p_z R_0`, `B = (s p_y - 1/2) C - s p_z R_1` (`R_0`, `R_1`
+/// the first two rows, `s` the level's texels per metre): `u = s (p_x + t d_x) - 1/2` with `t =
+/// -p_z / d_z` multiplied out. Built in f64 from the f32 pose, rounded once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LevelPose {
+    a: [f32; 3],
+    b: [f32; 3],
+    c: [f32; 3],
+    /// The camera is above the ground (otherwise every ray sees the mean).
+    above: bool,
+}
+
+impl LevelPose {
+    /// `pose` for mip level `level` of `tex` (clamped to the coarsest).
+    pub fn new(tex: &TexView, pose: &RayPose, level: usize) -> Self {
+        let s = tex.level(level).0 as f64;
+        let (r, p) = (pose.r.map(f64::from), pose.p.map(f64::from));
+        let row = |i: usize| [r[3 * i], r[3 * i + 1], r[3 * i + 2]];
+        let c = row(2);
+        let h = |q: f64, ri: [f64; 3]| -> [f32; 3] {
+            std::array::from_fn(|k| ((s * q - 0.5) * c[k] - s * p[2] * ri[k]) as f32)
+        };
+        LevelPose {
+            a: h(p[0], row(0)),
+            b: h(p[1], row(1)),
+            c: c.map(|v| v as f32),
+            above: p[2] > 0.0,
+        }
+    }
+}
+
+/// Sum over `poses` (homographies of one level, [`LevelPose`]) of the reflectance that each
+/// of the eight lanes of bearings `b` (x, y and z components) sees, read bilinearly from mip
+/// level `level` (clamped to the coarsest); rays with `d_z >= -1e-4` and cameras not above the
+/// ground see the mean. The AVX2 and the baseline builds give the same bits (tested); against
+/// [`blur_sum`] of `Batch::set(.., level as f32)` (the intersection `p + t d` first, then the
+/// texel coordinates) the texel coordinates differ by rounding only (tested).
 pub fn blur_sum_level(
     tex: &TexView,
     b: [&[f32; LANES]; 3],
     level: usize,
-    poses: &[RayPose],
+    poses: &[LevelPose],
 ) -> [f32; LANES] {
     #[cfg(target_arch = "x86_64")]
     if crate::batch::use_avx2() {
         // SAFETY: the CPU has AVX2.
         return unsafe { avx2::blur_level(tex, b, level, poses) };
     }
-    let mut bt = Batch::default();
-    for i in 0..LANES {
-        bt.set(tex, i, &[b[0][i], b[1][i], b[2][i]], level as f32);
+    blur_level_generic(tex, b, level, poses)
+}
+
+/// The baseline build of [`blur_sum_level`]: the same f32 operations lane by lane.
+fn blur_level_generic(
+    tex: &TexView,
+    b: [&[f32; LANES]; 3],
+    level: usize,
+    poses: &[LevelPose],
+) -> [f32; LANES] {
+    let (_, w, wm, hm, off) = tex.level(level);
+    let data = tex.texels();
+    let at = |k: i32| {
+        debug_assert!((k as usize) < data.len());
+        // SAFETY: `k = off + (y & hm) w + (x & wm)` is a texel of the level, inside `data`.
+        unsafe { *data.get_unchecked(k as usize) }
+    };
+    let mut acc = [0f32; LANES];
+    for p in poses {
+        for i in 0..LANES {
+            let (x, y, z) = (b[0][i], b[1][i], b[2][i]);
+            let dot = |r: &[f32; 3]| (r[0] * x + r[1] * y) + r[2] * z;
+            let dz = dot(&p.c);
+            let inv = 1.0 / dz;
+            let (u, v) = (dot(&p.a) * inv, dot(&p.b) * inv);
+            let (ui, vi) = (crate::fastmath::floor_i(u), crate::fastmath::floor_i(v));
+            let (fx, fy) = (u - ui as f32, v - vi as f32);
+            let (xa, xb) = (ui & wm, ui.wrapping_add(1) & wm);
+            let (ya, yb) = ((vi & hm) * w + off, (vi.wrapping_add(1) & hm) * w + off);
+            let (ta, tb, tc, te) = (at(ya + xa), at(ya + xb), at(yb + xa), at(yb + xb));
+            let top = ta + (tb - ta) * fx;
+            let bot = tc + (te - tc) * fx;
+            let val = top + (bot - top) * fy;
+            acc[i] += if dz >= -1e-4 || !p.above {
+                tex.mean()
+            } else {
+                val
+            };
+        }
     }
-    blur_sum(tex, &bt, poses)
+    acc
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -98,7 +171,6 @@ mod avx2 {
         bx: __m256,
         by: __m256,
         bz: __m256,
-        s: __m256,
         wm: __m256i,
         hm: __m256i,
         off: __m256i,
@@ -126,25 +198,19 @@ mod avx2 {
     /// Ray / ground intersection and the bilinear read's addresses and weights at `pose`.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn addr(c: &Consts, pose: &RayPose) -> Addr {
-        let (r, p) = (&pose.r, &pose.p);
-        let row = |a: f32, b: f32, d: f32| {
+    fn addr(c: &Consts, pose: &LevelPose) -> Addr {
+        let dot = |r: &[f32; 3]| {
             let m = _mm256_add_ps(
-                _mm256_mul_ps(_mm256_set1_ps(a), c.bx),
-                _mm256_mul_ps(_mm256_set1_ps(b), c.by),
+                _mm256_mul_ps(_mm256_set1_ps(r[0]), c.bx),
+                _mm256_mul_ps(_mm256_set1_ps(r[1]), c.by),
             );
-            _mm256_add_ps(m, _mm256_mul_ps(_mm256_set1_ps(d), c.bz))
+            _mm256_add_ps(m, _mm256_mul_ps(_mm256_set1_ps(r[2]), c.bz))
         };
-        let dz = row(r[6], r[7], r[8]);
-        let dx = row(r[0], r[1], r[2]);
-        let dy = row(r[3], r[4], r[5]);
-        let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
-        let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
-        let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
-        let half = _mm256_set1_ps(0.5);
-        let x = _mm256_sub_ps(_mm256_mul_ps(hx, c.s), half);
-        let y = _mm256_sub_ps(_mm256_mul_ps(hy, c.s), half);
-        // `floor_i` and `u - floor_i(u)` of the other kernels: the same values for |u| < 2^31
+        let dz = dot(&pose.c);
+        let inv = _mm256_div_ps(_mm256_set1_ps(1.0), dz);
+        let x = _mm256_mul_ps(dot(&pose.a), inv);
+        let y = _mm256_mul_ps(dot(&pose.b), inv);
+        // `floor_i` and `u - floor_i(u)` of the baseline build: the same values for |u| < 2^31
         // (every ray that meets the ground below ~10 km of altitude), fewer operations.
         let (xf, yf) = (_mm256_floor_ps(x), _mm256_floor_ps(y));
         let (xi, yi) = (_mm256_cvttps_epi32(xf), _mm256_cvttps_epi32(yf));
@@ -155,7 +221,7 @@ mod avx2 {
         let idx = _mm256_add_epi32(_mm256_add_epi32(_mm256_sll_epi32(ym, c.lw), c.off), xa);
         let edge = _mm256_or_si256(_mm256_cmpeq_epi32(xa, c.wm), _mm256_cmpeq_epi32(ym, c.hm));
         let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
-        let miss = if p[2] <= 0.0 {
+        let miss = if !pose.above {
             _mm256_castsi256_ps(_mm256_set1_epi32(-1))
         } else {
             miss
@@ -261,16 +327,15 @@ mod avx2 {
         tex: &TexView,
         b: [&[f32; LANES]; 3],
         level: usize,
-        poses: &[RayPose],
+        poses: &[LevelPose],
     ) -> [f32; LANES] {
-        let (s, w, wm, hm, off) = tex.level(level);
+        let (_, w, wm, hm, off) = tex.level(level);
         debug_assert!(w > 0 && (w as u32).is_power_of_two());
         let c = Consts {
             data: tex.texels(),
             bx: crate::batch::avx2::ld(b[0]),
             by: crate::batch::avx2::ld(b[1]),
             bz: crate::batch::avx2::ld(b[2]),
-            s: _mm256_set1_ps(s),
             wm: _mm256_set1_epi32(wm),
             hm: _mm256_set1_epi32(hm),
             off: _mm256_set1_epi32(off),
@@ -300,11 +365,12 @@ mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::batch::{Batch, blur_sum};
     use crate::world::Texture;
     use ftq_core::rng::Rng;
 
     #[test]
-    fn one_level_kernel_is_blur_sum_bit_for_bit() {
+    fn one_level_kernel_is_the_bilinear_blur() {
         // A small texture (64^2 texels at level 0, so that many reads wrap around the last row
         // and column), poses above and below the ground, rays that miss, partial runs.
         let tex = Texture::procedural(5, 64, 0.01, 0.16).unwrap();
@@ -348,28 +414,46 @@ mod tests {
                 [v.x as f32, v.y as f32, v.z as f32]
             })
             .collect();
-        let mut edge_reads = 0;
+        let (mut edge_reads, mut max_diff) = (0, 0f32);
         for level in 0..tex.num_levels() + 1 {
             for n in [LANES, 5, 1] {
                 // `n` bearings, zero bearings after them (the table's padding).
                 let mut b = bearings.clone();
                 b[n..].fill([0.0; 3]);
                 let lanes = BearingLanes::new(&b);
+                let lp: Vec<LevelPose> = poses
+                    .iter()
+                    .map(|p| LevelPose::new(&view, p, level))
+                    .collect();
                 for np in [0, 1, 2, 7, poses.len()] {
                     let mut bt = Batch::default();
                     for (i, b) in b.iter().enumerate() {
                         bt.set(&view, i, b, level as f32);
                     }
                     let want = blur_sum(&view, &bt, &poses[..np]);
-                    let got = blur_sum_level(&view, lanes.run(0), level, &poses[..np]);
+                    let got = blur_sum_level(&view, lanes.run(0), level, &lp[..np]);
+                    let generic = blur_level_generic(&view, lanes.run(0), level, &lp[..np]);
                     assert_eq!(
                         got.map(f32::to_bits),
-                        want.map(f32::to_bits),
-                        "level {level}, {n} lanes, {np} poses"
+                        generic.map(f32::to_bits),
+                        "AVX2 and baseline: level {level}, {n} lanes, {np} poses"
                     );
+                    // The homography and `p + t d` round differently: the sums agree to a
+                    // small fraction of the texture's contrast per sample.
+                    for i in 0..LANES {
+                        let d = (got[i] - want[i]).abs();
+                        assert!(
+                            d <= 2e-4 * np as f32,
+                            "level {level}, {n} lanes, {np} poses, lane {i}: {} vs {}",
+                            got[i],
+                            want[i]
+                        );
+                        max_diff = max_diff.max(d / np.max(1) as f32);
+                    }
                 }
+                let pad_pose = [LevelPose::new(&view, &poses[0], level)];
                 // A run that starts in the padding sees zero bearings (the mean).
-                let pad = blur_sum_level(&view, lanes.run(LANES), level, &poses[..1]);
+                let pad = blur_sum_level(&view, lanes.run(LANES), level, &pad_pose);
                 assert!(pad.iter().all(|&v| v == view.mean()), "{pad:?}");
             }
             // Count the reads on a last row / column of the level (the wrap-around path).
@@ -385,5 +469,7 @@ mod tests {
             }
         }
         assert!(edge_reads > 20, "{edge_reads} reads on a level's edge");
+        // Not bit for bit: the two computations do differ somewhere.
+        assert!(max_diff > 0.0);
     }
 }

@@ -74,7 +74,7 @@
 //! is capped (the usual machine-vision AE policy).
 
 use crate::batch::{Batch, LANES, TexView, blur_sum, blur_sum_lods, lods};
-use crate::blur::{BearingLanes, blur_sum_level};
+use crate::blur::{BearingLanes, LevelPose, blur_sum_level};
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::fastmath::floor_i;
 use crate::normal::fill_normals;
@@ -379,41 +379,61 @@ impl FrameCamera {
         let ts = grid.tile_px;
         let blur_trilinear = self.params.blur_trilinear;
         let blanes = &self.bearing_lanes;
+        // Blurred tiles read one mip level (unless `blur_trilinear`): the nearest to the finest
+        // level of detail of the tile's four corner pixels and its centre.
+        let tile_levels: Vec<Option<usize>> = (0..grid.nty)
+            .flat_map(|j| (0..grid.ntx).map(move |i| (i, j)))
+            .map(|(i, j)| {
+                let nearest = needs[j * grid.ntx + i] >= 2 && !blur_trilinear;
+                nearest.then(|| {
+                    let (x0, y0, tw, th) = grid.rect(geom, i, j);
+                    let (xe, ye) = (x0 + tw - 1, y0 + th - 1);
+                    let ks = [
+                        y0 * w + x0,
+                        y0 * w + xe,
+                        ye * w + x0,
+                        ye * w + xe,
+                        (y0 + th / 2) * w + x0 + tw / 2,
+                    ];
+                    let b = ks.map(|k| geom.bearings[k]);
+                    let a = ks.map(|k| geom.pixel_angle[k]);
+                    let l = lods(&view, &b, &a, &pose_lod);
+                    let finest = l[..ks.len()].iter().copied().fold(f32::INFINITY, f32::min);
+                    (floor_i(finest + 0.5).max(0) as usize).min(tex.num_levels() - 1)
+                })
+            })
+            .collect();
+        // The poses of each (sample count, level) of the blurred tiles as level homographies.
+        let slot = |m: usize, level: usize| level * (n + 1) + m;
+        let mut level_poses: Vec<Vec<LevelPose>> = vec![Vec::new(); (n + 1) * tex.num_levels()];
+        for (&m, l) in needs.iter().zip(&tile_levels) {
+            if let Some(l) = *l {
+                if level_poses[slot(m, l)].is_empty() {
+                    level_poses[slot(m, l)] = pose_sets[m]
+                        .iter()
+                        .map(|p| LevelPose::new(&view, p, l))
+                        .collect();
+                }
+            }
+        }
         out.par_chunks_mut(ts * w)
             .enumerate()
             .for_each(|(j, rows)| {
                 for i in 0..grid.ntx {
                     let (x0, y0, tw, th) = grid.rect(geom, i, j);
-                    let poses = &pose_sets[needs[j * grid.ntx + i]];
+                    let m = needs[j * grid.ntx + i];
+                    let poses = &pose_sets[m];
                     let inv = 1.0 / poses.len() as f32;
-                    // Blurred tiles read one mip level (unless `blur_trilinear`).
-                    let nearest = poses.len() >= 2 && !blur_trilinear;
-                    // Blurred tiles: one level for the whole tile, the nearest to the finest
-                    // level of detail of its four corner pixels and its centre.
-                    let tile_level = nearest.then(|| {
-                        let (xe, ye) = (x0 + tw - 1, y0 + th - 1);
-                        let ks = [
-                            y0 * w + x0,
-                            y0 * w + xe,
-                            ye * w + x0,
-                            ye * w + xe,
-                            (y0 + th / 2) * w + x0 + tw / 2,
-                        ];
-                        let b = ks.map(|k| geom.bearings[k]);
-                        let a = ks.map(|k| geom.pixel_angle[k]);
-                        let l = lods(&view, &b, &a, &pose_lod);
-                        let finest = l[..ks.len()].iter().copied().fold(f32::INFINITY, f32::min);
-                        floor_i(finest + 0.5).max(0) as usize
-                    });
+                    let tile_level = tile_levels[j * grid.ntx + i];
                     if let Some(level) = tile_level {
-                        // One level for the whole tile: the one-level kernel (`crate::blur`,
-                        // the same sums as `blur_sum_lods` at that level, bit for bit).
+                        // One level for the whole tile: the one-level kernel (`crate::blur`).
+                        let lp = &level_poses[slot(m, level)];
                         for y in y0..y0 + th {
                             let mut x = x0;
                             while x < x0 + tw {
                                 let nl = (x0 + tw - x).min(LANES);
                                 let k = y * w + x;
-                                let acc = blur_sum_level(&view, blanes.run(k), level, poses);
+                                let acc = blur_sum_level(&view, blanes.run(k), level, lp);
                                 for l in 0..nl {
                                     rows[(y - y0) * w + x + l] = acc[l] * inv;
                                 }
