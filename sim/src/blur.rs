@@ -7,10 +7,15 @@
 //! and lane bearing `b`, the ray `d = R_WC b` meets the ground at `h = p + t d`, `t = -p_z / d_z`
 //! (rays with `d_z >= -1e-4`, and every ray of a camera at or below the ground, see the mean);
 //! the level's texel coordinates `u = h s - 1/2` give the four texels of the bilinear read and
-//! its weights; the lanes' reads are added in pose order. The same f32 operations in the same
-//! order (no fused multiply-add), so the sums are the same bit for bit (tested against
-//! `blur_sum`). Only the schedule differs, which is where the time goes in a spin frame (~80 %
-//! of its CPU is this loop, six samples per pixel on average):
+//! its weights; the lanes' reads are added in pose order. Here the intersection and the texel
+//! scale are one homography per pose and level ([`LevelPose`]): `u = (A . b) / (C . b)`, so a
+//! sample costs three dot products, one division and two products (`blur_sum`: three dot
+//! products, the division, then `p + t d` and `h s - 1/2`). The texel coordinates differ from
+//! `blur_sum`'s by rounding only (a few 1e-4 texel at most; tested: the sums agree to 2e-4 per
+//! sample); the blurred frames' bits changed with it (`examples/event_hash.rs`), the blur
+//! check did not beyond the printed digits (see the README). AVX2 and baseline builds give the
+//! same bits (no fused multiply-add; tested). Where the time goes in a spin frame (~80 % of its
+//! CPU is this loop, six samples per pixel on average), the schedule:
 //!
 //! - one level for all lanes, so its constants are scalars: the row offset `(y & hm) w` is a
 //!   shift by `log2 w` (the level's power-of-two width) instead of a 32-bit multiply;

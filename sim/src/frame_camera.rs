@@ -33,7 +33,9 @@
 //! +2.45 %), +3.96 % (22 rad/s, 2 ms; +5.50 %). Static and hover frames are unchanged bit for
 //! bit (tested), so are the illuminance table's exposure, gain, mean DN and SNR. Runs of eight
 //! pixels of a tile row go through all their instants together
-//! ([`crate::batch`], vectorized, the same sums as one pixel at a time).
+//! ([`crate::batch`], vectorized, the same sums as one pixel at a time); in blurred tiles
+//! through [`crate::blur`], whose poses are homographies of the tile's level (the same
+//! intersection and texel coordinates up to f32 rounding).
 //!
 //! # Radiometry and noise
 //!
