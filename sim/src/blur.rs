@@ -109,8 +109,8 @@ impl LevelPose {
 /// of the eight lanes of bearings `b` (x, y and z components) sees, read bilinearly from mip
 /// level `level` (clamped to the coarsest); rays with `d_z >= -1e-4` and cameras not above the
 /// ground see the mean. The AVX2 and the baseline builds give the same bits (tested); against
-/// [`crate::batch::blur_sum`] of `Batch::set(.., level as f32)` (the intersection `p + t d` first, then the
-/// texel coordinates) the texel coordinates differ by rounding only (tested).
+/// [`crate::batch::blur_sum`] of `Batch::set(.., level as f32)` (the intersection `p + t d`
+/// first, then the texel coordinates) the texel coordinates differ by rounding only (tested).
 pub fn blur_sum_level(
     tex: &TexView,
     b: [&[f32; LANES]; 3],
