@@ -8,8 +8,11 @@
 //!    `events_per_frame` events, found by bisection in the packet and read in place) gets the
 //!    IMU samples since the previous call and the latest range, and returns tracked features
 //!    with stable ids.
-//! 2. The back-end estimates the body pose from the observations of tracks that already have a
-//!    landmark ([`ground_pose_gn`]): the unknowns are the position and a yaw increment
+//! 2. The back-end (`vio.backend`): the default `smoother` adds the frame to the ftq-factors
+//!    sliding window ([`default_smoother_config`]: solved at keyframes, at most at 5 Hz) and
+//!    gives the frames between solves the motion-only pose below against its solved
+//!    landmarks; `ground_pose` estimates every frame's body pose from the observations of
+//!    tracks that already have a landmark ([`ground_pose_gn`]): the unknowns are the position and a yaw increment
 //!    `x = (p_BinW, d_psi)`, roll and pitch are those of the fused prior (the complementary
 //!    filter's, good to ~1 deg), so `R_WB = Exp(d_psi e_z) R_prior`. The residual of landmark `L`
 //!    seen along the unit bearing `b` is the normalized-plane reprojection error
