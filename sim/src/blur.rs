@@ -125,6 +125,31 @@ pub fn blur_sum_level(
     blur_level_generic(tex, b, level, poses)
 }
 
+/// `out[i] = inv * sum` of [`blur_sum_level`] for pixel `k + i` of the table `lanes`, over a
+/// row of pixels (`out.len()` of them; runs of eight share the set-up of the level and the
+/// call): the same bits as [`blur_sum_level`] run by run.
+pub fn blur_row_level(
+    tex: &TexView,
+    lanes: &BearingLanes,
+    k: usize,
+    out: &mut [f32],
+    level: usize,
+    poses: &[LevelPose],
+    inv: f32,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::batch::use_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { avx2::blur_row(tex, lanes, k, out, level, poses, inv) };
+    }
+    for (r, o) in out.chunks_mut(LANES).enumerate() {
+        let acc = blur_level_generic(tex, lanes.run(k + r * LANES), level, poses);
+        for (o, a) in o.iter_mut().zip(acc) {
+            *o = a * inv;
+        }
+    }
+}
+
 /// The baseline build of [`blur_sum_level`]: the same f32 operations lane by lane.
 fn blur_level_generic(
     tex: &TexView,
@@ -334,36 +359,78 @@ mod avx2 {
         level: usize,
         poses: &[LevelPose],
     ) -> [f32; LANES] {
+        let mut c = consts(tex, level);
+        let mut out = [0f32; LANES];
+        crate::batch::avx2::st(&mut out, sum_poses(&mut c, b, poses));
+        out
+    }
+
+    /// AVX2 build of [`super::blur_row_level`].
+    #[target_feature(enable = "avx2")]
+    pub(super) fn blur_row(
+        tex: &TexView,
+        lanes: &BearingLanes,
+        k: usize,
+        out: &mut [f32],
+        level: usize,
+        poses: &[LevelPose],
+        inv: f32,
+    ) {
+        let mut c = consts(tex, level);
+        let vinv = _mm256_set1_ps(inv);
+        for (r, o) in out.chunks_mut(LANES).enumerate() {
+            let v = _mm256_mul_ps(sum_poses(&mut c, lanes.run(k + r * LANES), poses), vinv);
+            if let Ok(o) = <&mut [f32; LANES]>::try_from(&mut *o) {
+                crate::batch::avx2::st(o, v);
+            } else {
+                let mut t = [0f32; LANES];
+                crate::batch::avx2::st(&mut t, v);
+                o.copy_from_slice(&t[..o.len()]);
+            }
+        }
+    }
+
+    /// The level's constants (bearings zero until [`sum_poses`] sets them).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn consts<'a>(tex: &TexView<'a>, level: usize) -> Consts<'a> {
         let (_, w, wm, hm, off) = tex.level(level);
         debug_assert!(w > 0 && (w as u32).is_power_of_two());
-        let c = Consts {
+        Consts {
             data: tex.texels(),
-            bx: crate::batch::avx2::ld(b[0]),
-            by: crate::batch::avx2::ld(b[1]),
-            bz: crate::batch::avx2::ld(b[2]),
+            bx: _mm256_setzero_ps(),
+            by: _mm256_setzero_ps(),
+            bz: _mm256_setzero_ps(),
             wm: _mm256_set1_epi32(wm),
             hm: _mm256_set1_epi32(hm),
             off: _mm256_set1_epi32(off),
             lw: _mm_cvtsi32_si128(w.trailing_zeros() as i32),
             w: w as usize,
             mean: _mm256_set1_ps(tex.mean()),
-        };
+        }
+    }
+
+    /// The sum over `poses` of the lanes of bearings `b`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn sum_poses(c: &mut Consts, b: [&[f32; LANES]; 3], poses: &[LevelPose]) -> __m256 {
+        let ld = crate::batch::avx2::ld;
+        (c.bx, c.by, c.bz) = (ld(b[0]), ld(b[1]), ld(b[2]));
+        let c = &*c;
         let mut acc = _mm256_setzero_ps();
         for p in poses {
-            let a = addr(&c, p);
+            let a = addr(c, p);
             let v = if a.edge {
-                read_edge(&c, &a)
+                read_edge(c, &a)
             } else {
                 let mut k = [0i32; LANES];
                 // SAFETY: eight i32.
                 unsafe { _mm256_storeu_si256(k.as_mut_ptr() as *mut __m256i, a.idx) };
-                blend(&c, texels(&c, &k), a.fx, a.fy, a.miss)
+                blend(c, texels(c, &k), a.fx, a.fy, a.miss)
             };
             acc = _mm256_add_ps(acc, v);
         }
-        let mut out = [0f32; LANES];
-        crate::batch::avx2::st(&mut out, acc);
-        out
+        acc
     }
 }
 
@@ -454,6 +521,17 @@ mod tests {
                             want[i]
                         );
                         max_diff = max_diff.max(d / np.max(1) as f32);
+                    }
+                }
+                // Rows of runs: the same bits as run by run, scaled.
+                let row_lanes = BearingLanes::new(&[bearings.clone(), bearings.clone()].concat());
+                for len in [16, 13, 8, 3] {
+                    let mut row = vec![0f32; len];
+                    blur_row_level(&view, &row_lanes, 0, &mut row, level, &lp, 0.25);
+                    for (i, v) in row.iter().enumerate() {
+                        let run =
+                            blur_sum_level(&view, row_lanes.run(i / LANES * LANES), level, &lp);
+                        assert_eq!(v.to_bits(), (run[i % LANES] * 0.25).to_bits(), "{len} {i}");
                     }
                 }
                 let pad_pose = [LevelPose::new(&view, &poses[0], level)];

@@ -76,7 +76,7 @@
 //! is capped (the usual machine-vision AE policy).
 
 use crate::batch::{Batch, LANES, TexView, blur_sum, blur_sum_lods, lods};
-use crate::blur::{BearingLanes, LevelPose, blur_sum_level};
+use crate::blur::{BearingLanes, LevelPose, blur_row_level};
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::fastmath::floor_i;
 use crate::normal::fill_normals;
@@ -431,16 +431,9 @@ impl FrameCamera {
                         // One level for the whole tile: the one-level kernel (`crate::blur`).
                         let lp = &level_poses[slot(m, level)];
                         for y in y0..y0 + th {
-                            let mut x = x0;
-                            while x < x0 + tw {
-                                let nl = (x0 + tw - x).min(LANES);
-                                let k = y * w + x;
-                                let acc = blur_sum_level(&view, blanes.run(k), level, lp);
-                                for l in 0..nl {
-                                    rows[(y - y0) * w + x + l] = acc[l] * inv;
-                                }
-                                x += nl;
-                            }
+                            let o = (y - y0) * w + x0;
+                            let row = &mut rows[o..o + tw];
+                            blur_row_level(&view, blanes, y * w + x0, row, level, lp, inv);
                         }
                         continue;
                     }
