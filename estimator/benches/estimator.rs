@@ -13,10 +13,10 @@
 //! the wall factor would be on an idle core (the machine is shared).
 //! Divan then times:
 //! - `replay::{frames,events}_{ground_pose,smoother}`: whole replays, default configuration
-//!   (the paper's front-end settings) with `vio.backend` set;
+//!   (the paper's front-end settings) with `vio.backend` set (`smoother` is the default);
 //! - `replay::frames_smoother_every_frame`: the smoother solved at every frame
-//!   (`vio.smoother.solve = "every_frame"`; the default solves only at keyframes, motion-only
-//!   poses in between): the baseline of `frames_smoother`, same run;
+//!   (`vio.smoother.solve = "every_frame"`; the default solves only at keyframes, at most every
+//!   10th frame, motion-only poses in between): the baseline of `frames_smoother`, same run;
 //! - `replay::frames_fast_profile`: `configs/fast.toml` (cheaper KLT), `ground_pose`;
 //! - `replay::frames_smoother_3_iterations`: the smoother with ftq-factors' own per-frame
 //!   settings (3 dogleg iterations, 3 recent frames, a range residual per observation), the
@@ -112,7 +112,8 @@ fn factors_smoother_settings(cfg: &mut EstimatorConfig) {
 }
 
 /// The smoother solved at every frame (`vio.smoother.solve = "every_frame"`, the estimator's
-/// setting before 2026-12-14; now it solves only at keyframes, motion-only poses in between).
+/// setting before 2026-12-14; now it solves only at keyframes, at most at 5 Hz, motion-only
+/// poses in between).
 fn every_frame_schedule(cfg: &mut EstimatorConfig) {
     cfg.vio.smoother.solve = ftq_factors::smoother::SolveSchedule::EveryFrame;
 }
