@@ -537,7 +537,8 @@ impl FrameCamera {
                 }
             });
         self.frame_index += 1;
-        let mean = data.iter().map(|&v| v as f64).sum::<f64>() / data.len() as f64;
+        // An integer sum (exact, so the same value as the f64 sum; it vectorizes).
+        let mean = data.iter().map(|&v| v as u64).sum::<u64>() as f64 / data.len() as f64;
         stats.mean_dn = mean;
         self.last_stats = Some(stats);
         if p.auto_exposure {
