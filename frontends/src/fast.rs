@@ -24,6 +24,13 @@
 //! corner of each cell first (round robin over cells by descending score), never closer than
 //! `min_distance` to an existing track or an already selected corner.
 //!
+//! ## Detection in some grid cells
+//! [`detect_in_cells`] returns the corners of [`detect`] that lie in the allowed cells of a
+//! `cols x rows` grid (the grid of [`select_bucketed`]), testing only what those need: with
+//! AVX2, the 32-pixel chunks that meet the allowed cells grown by 1 px (the 3 x 3
+//! suppression of a corner at a cell's edge reads the scores of its neighbours outside).
+//! The tracker uses it to re-detect only where tracks are sparse.
+//!
 //! ## Speed
 //! On x86_64 CPUs with AVX2 the segment test and the score run on 32 pixels per step in `u8`
 //! lanes (module `avx2`); the scalar path is the reference, and tests require identical corner
@@ -117,17 +124,29 @@ fn offsets(stride: usize) -> [isize; 16] {
 /// masked). Needs `w >= 38`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn corners_simd(img: &GrayImage, threshold: u8) -> (Vec<(usize, usize, u8)>, Vec<u8>) {
+fn corners_simd(
+    img: &GrayImage,
+    threshold: u8,
+    cells: Option<&CellMask>,
+) -> (Vec<(usize, usize, u8)>, Vec<u8>) {
     let (w, h) = (img.width(), img.height());
     assert!(w >= 38 && h >= 7);
     let data = img.data();
     let off = offsets(w);
     let mut scores = vec![0u8; w * h];
     let mut found: Vec<(usize, usize, u8)> = Vec::new();
+    let mut need = vec![1u8; w];
     for y in 3..h - 3 {
+        if let Some(c) = cells {
+            c.needed_columns(y, &mut need);
+        }
         let mut x0 = 3;
         while x0 < w - 3 {
             let xs = x0.min(w - 3 - 32);
+            if need[x0..xs + 32].iter().all(|&n| n == 0) {
+                x0 = xs + 32;
+                continue;
+            }
             // SAFETY: AVX2 is present (target feature); 3 <= y <= h - 4 and
             // 3 <= xs <= w - 35, so the circles of the 32 pixels are inside the image.
             // The overlapping lanes of a last chunk get the same scores again.
@@ -264,6 +283,128 @@ pub(crate) fn detect_with(
     nonmax_suppression: bool,
     simd: bool,
 ) -> Vec<Corner> {
+    detect_masked(img, threshold, nonmax_suppression, simd, None)
+}
+
+/// Which cells of a `cols x rows` grid over a `width x height` image are allowed; pixel
+/// `(x, y)` lies in cell `(x cols / width, y rows / height)` as in [`select_bucketed`].
+#[derive(Debug, Clone)]
+struct CellMask {
+    cols: usize,
+    rows: usize,
+    width: usize,
+    height: usize,
+    allowed: Vec<bool>,
+    /// Per cell row: 1 for the columns within 1 px of an allowed cell of that row.
+    near: Vec<Vec<u8>>,
+}
+
+impl CellMask {
+    fn new(width: usize, height: usize, cols: usize, rows: usize, allowed: &[bool]) -> Self {
+        let col_of = |x: usize| (x * cols / width).min(cols - 1);
+        let near = (0..rows)
+            .map(|r| {
+                (0..width)
+                    .map(|x| {
+                        let (a, b) = (x.saturating_sub(1), (x + 1).min(width - 1));
+                        (a..=b).any(|xx| allowed[r * cols + col_of(xx)]) as u8
+                    })
+                    .collect()
+            })
+            .collect();
+        CellMask {
+            cols,
+            rows,
+            width,
+            height,
+            allowed: allowed.to_vec(),
+            near,
+        }
+    }
+    fn row_of(&self, y: usize) -> usize {
+        (y * self.rows / self.height).min(self.rows - 1)
+    }
+    fn contains(&self, x: usize, y: usize) -> bool {
+        let c = (x * self.cols / self.width).min(self.cols - 1);
+        self.allowed[self.row_of(y) * self.cols + c]
+    }
+    /// `out[x] = 1` where pixel `(x, y)` is within 1 px (8-neighbourhood) of an allowed cell.
+    fn needed_columns(&self, y: usize, out: &mut [u8]) {
+        let rs = [
+            self.row_of(y.saturating_sub(1)),
+            self.row_of(y),
+            self.row_of((y + 1).min(self.height - 1)),
+        ];
+        out.copy_from_slice(&self.near[rs[0]]);
+        for &r in &rs[1..] {
+            if r != rs[0] {
+                for (o, &n) in out.iter_mut().zip(&self.near[r]) {
+                    *o |= n;
+                }
+            }
+        }
+    }
+}
+
+/// The corners of [`detect`] that lie in the allowed cells of a `cols x rows` grid
+/// (`allowed[row * cols + col]`, cells as in [`select_bucketed`]); only the pixels those
+/// corners and their suppression need are tested (with AVX2; the scalar path tests the whole
+/// image and filters). `None` when `allowed` does not have `cols * rows` entries or the grid
+/// is empty.
+pub fn detect_in_cells(
+    img: &GrayImage,
+    threshold: u8,
+    nonmax_suppression: bool,
+    cols: usize,
+    rows: usize,
+    allowed: &[bool],
+) -> Option<Vec<Corner>> {
+    detect_in_cells_with(
+        img,
+        threshold,
+        nonmax_suppression,
+        cols,
+        rows,
+        allowed,
+        true,
+    )
+}
+
+/// [`detect_in_cells`] with the AVX2 path allowed (`simd`) or not (identical corners).
+pub(crate) fn detect_in_cells_with(
+    img: &GrayImage,
+    threshold: u8,
+    nonmax_suppression: bool,
+    cols: usize,
+    rows: usize,
+    allowed: &[bool],
+    simd: bool,
+) -> Option<Vec<Corner>> {
+    if cols == 0 || rows == 0 || allowed.len() != cols * rows {
+        return None;
+    }
+    let (w, h) = (img.width(), img.height());
+    if w < 7 || h < 7 {
+        return Some(Vec::new());
+    }
+    let mask = CellMask::new(w, h, cols, rows, allowed);
+    Some(detect_masked(
+        img,
+        threshold,
+        nonmax_suppression,
+        simd,
+        Some(&mask),
+    ))
+}
+
+/// [`detect_with`], keeping only the corners in the allowed cells of `cells`.
+fn detect_masked(
+    img: &GrayImage,
+    threshold: u8,
+    nonmax_suppression: bool,
+    simd: bool,
+    cells: Option<&CellMask>,
+) -> Vec<Corner> {
     let (w, h) = (img.width(), img.height());
     if w < 7 || h < 7 {
         return Vec::new();
@@ -271,7 +412,7 @@ pub(crate) fn detect_with(
     #[cfg(target_arch = "x86_64")]
     let (found, scores) = if simd && w >= 38 && std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked above).
-        unsafe { corners_simd(img, threshold) }
+        unsafe { corners_simd(img, threshold, cells) }
     } else {
         corners_impl(img, threshold)
     };
@@ -279,6 +420,13 @@ pub(crate) fn detect_with(
     let (found, scores) = {
         let _ = simd;
         corners_impl(img, threshold)
+    };
+    let found: Vec<(usize, usize, u8)> = match cells {
+        Some(c) => found
+            .into_iter()
+            .filter(|&(x, y, _)| c.contains(x, y))
+            .collect(),
+        None => found,
     };
     if !nonmax_suppression {
         return found
@@ -577,6 +725,49 @@ mod tests {
             per[(c.y as usize * 2 / 80) * 4 + c.x as usize * 4 / 120] += 1;
         }
         assert!(per.iter().all(|&n| n >= 2), "{per:?}");
+    }
+
+    #[test]
+    fn detection_in_cells_equals_filtered_detection() {
+        let mut rng = ftq_core::rng::Rng::new(31);
+        for (w, h, cols, rows) in [
+            (376, 240, 8, 5),
+            (100, 61, 3, 4),
+            (45, 20, 7, 3),
+            (40, 8, 1, 1),
+        ] {
+            let img = noise_image(w, h, 32 + w as u64);
+            let blur = GrayImage::from_fn(w, h, |x, y| {
+                let (x1, y1) = ((x + 1).min(w - 1), (y + 1).min(h - 1));
+                ((img.get(x, y) as u32 + img.get(x1, y) as u32 + img.get(x, y1) as u32) / 3) as u8
+            });
+            for k in 0..6 {
+                // All, none, and random subsets of the cells.
+                let allowed: Vec<bool> = (0..cols * rows)
+                    .map(|_| match k {
+                        0 => true,
+                        1 => false,
+                        _ => rng.below(3) == 0,
+                    })
+                    .collect();
+                let cell = |c: &Corner| {
+                    let cx = (c.x as usize * cols / w).min(cols - 1);
+                    let cy = (c.y as usize * rows / h).min(rows - 1);
+                    allowed[cy * cols + cx]
+                };
+                for (t, nms) in [(18u8, true), (5, true), (18, false)] {
+                    let want: Vec<Corner> =
+                        detect(&blur, t, nms).into_iter().filter(cell).collect();
+                    for simd in [true, false] {
+                        let got = detect_in_cells_with(&blur, t, nms, cols, rows, &allowed, simd);
+                        assert_eq!(got.as_ref(), Some(&want), "{w}x{h} {k} t {t} simd {simd}");
+                    }
+                }
+            }
+        }
+        let img = noise_image(40, 40, 1);
+        assert!(detect_in_cells(&img, 18, true, 2, 2, &[true; 3]).is_none());
+        assert!(detect_in_cells(&img, 18, true, 0, 2, &[]).is_none());
     }
 
     #[test]

@@ -77,7 +77,10 @@ fn pyr_down_impl(src: &GrayImage, dst: &mut GrayImage) {
     // Per output row: the vertical pass over the whole source row (contiguous, `u16`: at most
     // 16 * 255), padded by 2 reflected columns, then the horizontal pass at even columns. The
     // sum is exact, so the order of the two passes does not change the result.
-    let mut v = vec![0u16; w + 4];
+    // Two more than `w + 4` so that the even / odd split may read `v[2 (dw + 1) + 1]`.
+    let mut v = vec![0u16; w + 6];
+    let mut even = vec![0u16; dw + 2];
+    let mut odd = vec![0u16; dw + 2];
     for y in 0..dh {
         let r = |k: isize| src.row(reflect101(2 * y as isize + k, h));
         let (r0, r1, r2, r3, r4) = (r(-2), r(-1), r(0), r(1), r(2));
@@ -93,11 +96,18 @@ fn pyr_down_impl(src: &GrayImage, dst: &mut GrayImage) {
         for i in (0..2).chain(w + 2..w + 4) {
             v[i] = v[2 + reflect101(i as isize - 2, w)];
         }
+        // The horizontal pass in `u16`: the sum is at most 256 * 255 = 65280, and + 128 fits.
+        // Even and odd columns apart (`e[x] = v[2x]`, `o[x] = v[2x + 1]`), so that the sum
+        // `e[x] + 4 (o[x] + o[x + 1]) + 6 e[x + 1] + e[x + 2]` reads contiguous lanes.
+        let (ev, od) = (&mut even[..dw + 2], &mut odd[..dw + 2]);
+        for ((e, o), p) in ev.iter_mut().zip(od.iter_mut()).zip(v.chunks_exact(2)) {
+            *e = p[0];
+            *o = p[1];
+        }
         let out = &mut dst[y * dw..(y + 1) * dw];
-        for (x, o) in out.iter_mut().enumerate() {
-            let s = &v[2 * x..2 * x + 5];
-            let sum = s[0] as u32 + 4 * (s[1] as u32 + s[3] as u32) + 6 * s[2] as u32 + s[4] as u32;
-            *o = ((sum + 128) >> 8) as u8;
+        for x in 0..dw {
+            let sum = ev[x] + 4 * (od[x] + od[x + 1]) + 6 * ev[x + 1] + ev[x + 2];
+            out[x] = ((sum + 128) >> 8) as u8;
         }
     }
 }
@@ -169,6 +179,35 @@ impl Padded<u8> {
         self.data.resize(stride * rows, 0);
         (self.width, self.height, self.pad, self.stride) = (w, h, pad, stride);
         let data = &mut self.data;
+        if pad + 1 < w && pad + 1 < h {
+            // The usual case, the border narrower than the image: every reflected index is
+            // one reflection away, so the borders are reversed runs of the row (columns) and
+            // copies of padded rows (rows), both of which vectorise.
+            for y in 0..h {
+                let src = img.row(y);
+                let dst = &mut data[(y + pad) * stride..(y + pad + 1) * stride];
+                dst[pad..pad + w].copy_from_slice(src);
+                // Column -1 - k reads column 1 + k; column w + k reads column w - 2 - k.
+                for (d, &v) in dst[..pad].iter_mut().rev().zip(&src[1..=pad]) {
+                    *d = v;
+                }
+                for (d, &v) in dst[pad + w..]
+                    .iter_mut()
+                    .zip(src[w - 1 - pad..w - 1].iter().rev())
+                {
+                    *d = v;
+                }
+            }
+            // Row -1 - k is row 1 + k; row h + k is row h - 2 - k (padded rows, borders
+            // included: the reflection of the columns does not depend on the row).
+            for k in 0..pad {
+                let from = (pad + 1 + k) * stride;
+                data.copy_within(from..from + stride, (pad - 1 - k) * stride);
+                let from = (pad + h - 2 - k) * stride;
+                data.copy_within(from..from + stride, (pad + h + k) * stride);
+            }
+            return;
+        }
         let xmap: Vec<usize> = (0..stride)
             .map(|i| reflect101(i as isize - pad as isize, w))
             .collect();
@@ -285,15 +324,37 @@ pub struct KltLevel {
 
 /// [`KltLevel::pairs`] of a padded image into `out` (its buffer reused).
 pub fn row_pairs_into(img: &Padded<u8>, out: &mut Vec<u8>) {
-    let (d, s) = (&img.data, img.stride);
-    let n = d.len();
-    out.resize(2 * n, 0);
-    let split = n.saturating_sub(s);
-    for ((o, &a), &b) in out.chunks_exact_mut(2).zip(&d[..split]).zip(&d[s.min(n)..]) {
-        o[0] = a;
-        o[1] = b;
+    out.resize(2 * img.data.len(), 0);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked above); the function is plain safe Rust.
+            return unsafe { row_pairs_avx2(&img.data, img.stride, out) };
+        }
     }
-    for (o, &a) in out[2 * split..].chunks_exact_mut(2).zip(&d[split..]) {
+    row_pairs_impl(&img.data, img.stride, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn row_pairs_avx2(d: &[u8], s: usize, out: &mut [u8]) {
+    row_pairs_impl(d, s, out)
+}
+
+/// The interleave of [`row_pairs_into`] as index loops over bounded slices (the compiler turns
+/// them into vector unpacks).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // index loops over the lanes vectorise
+fn row_pairs_impl(d: &[u8], s: usize, out: &mut [u8]) {
+    let n = d.len();
+    let split = n.saturating_sub(s);
+    let (a, b) = (&d[..split], &d[n - split..]);
+    let o = &mut out[..2 * split];
+    for i in 0..split {
+        o[2 * i] = a[i];
+        o[2 * i + 1] = b[i];
+    }
+    for (o, &a) in out[2 * split..2 * n].chunks_exact_mut(2).zip(&d[split..]) {
         o[0] = a;
         o[1] = 0;
     }
@@ -500,6 +561,33 @@ mod tests {
                     a.deriv.as_ref().map(|d| &d.data),
                     b.deriv.as_ref().map(|d| &d.data)
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn reflect_borders_follow_reflect101() {
+        // Borders narrower than the image (the fast path), as wide as it allows, and wider
+        // (several reflections: the general path).
+        for (w, h, pad) in [
+            (40, 30, 12),
+            (13, 9, 7),
+            (14, 10, 8),
+            (9, 5, 7),
+            (3, 2, 4),
+            (1, 1, 2),
+        ] {
+            let img = GrayImage::from_fn(w, h, |x, y| (x * 37 + y * 101 + 5) as u8);
+            let mut p = Padded::reflect(&GrayImage::filled(2, 2, 9), 1);
+            p.reflect_from(&img, pad);
+            assert_eq!((p.width, p.height, p.stride), (w, h, w + 2 * pad));
+            assert_eq!(p.data.len(), (w + 2 * pad) * (h + 2 * pad));
+            let n = pad as isize;
+            for y in -n..h as isize + n {
+                for x in -n..w as isize + n {
+                    let want = img.get(reflect101(x, w), reflect101(y, h));
+                    assert_eq!(p.at(x, y), want, "{w}x{h} pad {pad} at ({x}, {y})");
+                }
             }
         }
     }

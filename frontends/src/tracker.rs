@@ -17,9 +17,9 @@
 //!    frames (paper: 3); only then it is meant for triangulation.
 
 use crate::error::FrontendError;
-use crate::fast::{BucketParams, detect, select_bucketed};
+use crate::fast::{BucketParams, detect, detect_in_cells, select_bucketed};
 use crate::image::GrayImage;
-use crate::klt::{Seed, WarpedParams, track_warped};
+use crate::klt::{LkResult, Seed, WarpedParams, track_warped};
 use crate::predict::predict_pixel;
 use crate::pyramid::KltPyramid;
 use crate::ransac::{RansacParams, two_point_ransac};
@@ -48,6 +48,23 @@ pub struct TrackerParams {
     pub fb_epsilon_px: f64,
     /// How the backward pass of the forward-backward check runs.
     pub backward: BackwardPass,
+    /// Coarse pyramid levels on demand: a track whose previous forward result lay within this
+    /// distance (px) of its gyro prediction ([`Track::predict_err_px`]) is tracked on level 0
+    /// only, started at the prediction; when that fails, or ends more than twice this
+    /// distance from the prediction, it is tracked again on all levels. `None`: every track
+    /// on all levels `0..=klt.max_level`.
+    pub coarse_on_demand_px: Option<f64>,
+    /// Start each track's search at its gyro prediction plus its residual flow of the last
+    /// frame ([`Track::flow_px`]); tracks without one (new) get the per-axis median of the
+    /// others'. `false`: at the gyro prediction alone.
+    pub flow_prior: bool,
+    /// Re-detect only in the cells of the bucketing grid (`bucket.cols x bucket.rows`) that
+    /// hold fewer than their share of tracks, `ceil(bucket.max_features / cells)` (FAST runs
+    /// on those cells only, [`detect_in_cells`]). `false`: FAST over the whole image, new
+    /// corners anywhere away from the tracks (default: on the estimator's spinning flight the
+    /// new corners of the sparse cells, near the image edges, were lost sooner: 51 instead of
+    /// 32 re-detections in 150 frames, so the whole-image FAST it saves came back).
+    pub detect_in_sparse_cells: bool,
     /// RANSAC settings; `None` disables outlier rejection.
     pub ransac: Option<RansacParams>,
     /// Re-detect when fewer tracks than this survive.
@@ -75,6 +92,9 @@ impl Default for TrackerParams {
             fb_threshold_px: 0.5,
             fb_epsilon_px: 0.05,
             backward: BackwardPass::default(),
+            coarse_on_demand_px: Some(1.0),
+            flow_prior: true,
+            detect_in_sparse_cells: false,
             ransac: Some(RansacParams::default()),
             redetect_below: 70,
             persistent_after: 3,
@@ -125,6 +145,15 @@ pub struct Track {
     pub bearing: Vector3<f64>,
     /// Number of consecutive frames it has been observed in (1 when new).
     pub length: u32,
+    /// Distance (px) of the last forward KLT result from its gyro prediction (infinite for a
+    /// new track): how far the search had to go, which decides whether the next search may
+    /// skip the coarse pyramid levels ([`TrackerParams::coarse_on_demand_px`]).
+    pub predict_err_px: f64,
+    /// Residual flow of the last forward KLT: its result minus the gyro-only prediction (px;
+    /// `None` for a new track). The translation of the camera moves the ground's image by
+    /// about the same amount from one frame to the next, so with
+    /// [`TrackerParams::flow_prior`] it is added to the next gyro prediction.
+    pub flow_px: Option<Vector2<f64>>,
 }
 
 /// One observation handed to the estimator.
@@ -197,6 +226,14 @@ impl FeatureTracker {
             return Err(FrontendError::BadParameter {
                 name: "fb_threshold_px",
                 why: format!("must be positive, got {}", params.fb_threshold_px),
+            });
+        }
+        if let Some(r) = params.coarse_on_demand_px
+            && !(r.is_finite() && r >= 0.0)
+        {
+            return Err(FrontendError::BadParameter {
+                name: "coarse_on_demand_px",
+                why: format!("must be finite and non-negative, got {r}"),
             });
         }
         let rng = Rng::new(params.seed);
@@ -299,11 +336,23 @@ impl FeatureTracker {
         stats.attempted = self.tracks.len();
         let mut seeds = Vec::with_capacity(self.tracks.len());
         let mut idx = Vec::with_capacity(self.tracks.len());
+        // Gyro-only predictions (for the residual flow of the result).
+        let mut gyro_pred = Vec::with_capacity(self.tracks.len());
+        let median_flow = if self.params.flow_prior {
+            median_flow(&self.tracks)
+        } else {
+            Vector2::zeros()
+        };
         for (i, t) in self.tracks.iter().enumerate() {
             if let Some((p1, a)) = predict_pixel(&self.cam, &r, &t.px) {
+                let off = match t.flow_px {
+                    Some(f) if self.params.flow_prior => f,
+                    _ => median_flow,
+                };
+                gyro_pred.push(p1);
                 seeds.push(Seed {
                     prev: [t.px.x as f32, t.px.y as f32],
-                    predicted: [p1.x as f32, p1.y as f32],
+                    predicted: [(p1.x + off.x) as f32, (p1.y + off.y) as f32],
                     affine: [
                         [a[(0, 0)] as f32, a[(0, 1)] as f32],
                         [a[(1, 0)] as f32, a[(1, 1)] as f32],
@@ -318,7 +367,7 @@ impl FeatureTracker {
             final_error: false,
             ..self.params.klt.clone()
         };
-        let fwd = track_warped(prev, cur, &seeds, &klt);
+        let fwd = self.forward(prev, cur, &seeds, &idx, &klt);
         // Backward pass from the tracked positions.
         let mut back_seeds = Vec::with_capacity(seeds.len());
         let mut back_idx = Vec::with_capacity(seeds.len());
@@ -362,7 +411,7 @@ impl FeatureTracker {
             BackwardPass::Independent => track_warped(cur, prev, &back_seeds, &klt),
         };
         let fb2 = self.params.fb_threshold_px * self.params.fb_threshold_px;
-        let mut cand: Vec<(usize, Vector2<f64>, Vector3<f64>)> = Vec::new();
+        let mut cand: Vec<Candidate> = Vec::new();
         for (b, &k) in bwd.iter().zip(&back_idx) {
             let s = &seeds[k];
             let d2 = (b.pos[0] - s.prev[0]).powi(2) + (b.pos[1] - s.prev[1]).powi(2);
@@ -377,14 +426,25 @@ impl FeatureTracker {
                 continue;
             }
             match self.cam.unproject(&p1) {
-                Some(bearing) => cand.push((idx[k], p1, bearing)),
+                Some(bearing) => {
+                    let s = &seeds[k];
+                    let e = (fwd[k].pos[0] - s.predicted[0]).hypot(fwd[k].pos[1] - s.predicted[1]);
+                    cand.push(Candidate {
+                        track: idx[k],
+                        px: p1,
+                        bearing,
+                        predict_err_px: e as f64,
+                        flow_px: p1 - gyro_pred[k],
+                    })
+                }
                 None => stats.lost_klt += 1,
             }
         }
         let keep = match &self.params.ransac {
             Some(rp) if cand.len() >= 2 => {
-                let b0: Vec<Vector3<f64>> = cand.iter().map(|c| self.tracks[c.0].bearing).collect();
-                let b1: Vec<Vector3<f64>> = cand.iter().map(|c| c.2).collect();
+                let b0: Vec<Vector3<f64>> =
+                    cand.iter().map(|c| self.tracks[c.track].bearing).collect();
+                let b1: Vec<Vector3<f64>> = cand.iter().map(|c| c.bearing).collect();
                 two_point_ransac(&b0, &b1, &r, rp, &mut self.rng)
             }
             _ => vec![true; cand.len()],
@@ -395,21 +455,100 @@ impl FeatureTracker {
                 stats.lost_ransac += 1;
                 continue;
             }
-            let t = self.tracks[c.0];
+            let t = self.tracks[c.track];
             next.push(Track {
                 id: t.id,
-                px: c.1,
-                bearing: c.2,
+                px: c.px,
+                bearing: c.bearing,
                 length: t.length + 1,
+                predict_err_px: c.predict_err_px,
+                flow_px: Some(c.flow_px),
             });
         }
         self.tracks = next;
     }
 
+    /// The forward KLT of `seeds` (of the tracks `idx`): every seed on all levels of `klt`,
+    /// or, with [`TrackerParams::coarse_on_demand_px`] `r`, the seeds of tracks whose last
+    /// prediction error is below `r` on level 0 only, and those of them that fail or end
+    /// farther than `2 r` from their prediction again on all levels.
+    fn forward(
+        &self,
+        prev: &KltPyramid,
+        cur: &KltPyramid,
+        seeds: &[Seed],
+        idx: &[usize],
+        klt: &WarpedParams,
+    ) -> Vec<LkResult> {
+        let Some(r) = self
+            .params
+            .coarse_on_demand_px
+            .filter(|_| klt.max_level > 0)
+        else {
+            return track_warped(prev, cur, seeds, klt);
+        };
+        let fine: Vec<bool> = idx
+            .iter()
+            .map(|&i| self.tracks[i].predict_err_px < r)
+            .collect();
+        let pick = |want: bool| -> Vec<Seed> {
+            seeds
+                .iter()
+                .zip(&fine)
+                .filter(|&(_, &f)| f == want)
+                .map(|(s, _)| *s)
+                .collect()
+        };
+        let level0 = WarpedParams {
+            max_level: 0,
+            ..klt.clone()
+        };
+        let fine_res = track_warped(prev, cur, &pick(true), &level0);
+        let full_res = track_warped(prev, cur, &pick(false), klt);
+        let far2 = (2.0 * r).powi(2);
+        let mut out = Vec::with_capacity(seeds.len());
+        let (mut fi, mut ci) = (fine_res.into_iter(), full_res.into_iter());
+        let mut retry = Vec::new();
+        for (k, &f) in fine.iter().enumerate() {
+            let res = if f { fi.next() } else { ci.next() };
+            let res = res.expect("one result per seed");
+            let s = &seeds[k];
+            let d2 = (res.pos[0] - s.predicted[0]).powi(2) + (res.pos[1] - s.predicted[1]).powi(2);
+            if f && (!res.ok || d2 as f64 > far2) {
+                retry.push(k);
+            }
+            out.push(res);
+        }
+        if !retry.is_empty() {
+            let again: Vec<Seed> = retry.iter().map(|&k| seeds[k]).collect();
+            for (k, res) in retry.into_iter().zip(track_warped(prev, cur, &again, klt)) {
+                out[k] = res;
+            }
+        }
+        out
+    }
+
     fn detect(&mut self, img: &GrayImage) -> usize {
         let b = self.params.border_px as u32;
         let (w, h) = (img.width() as u32, img.height() as u32);
-        let corners: Vec<_> = detect(img, self.params.fast_threshold, true)
+        let t = self.params.fast_threshold;
+        let all = || detect(img, t, true);
+        let raw = if self.params.detect_in_sparse_cells {
+            let bp = &self.params.bucket;
+            let (cols, rows) = (bp.cols.max(1), bp.rows.max(1));
+            let share = bp.max_features.div_ceil(cols * rows);
+            let mut count = vec![0usize; cols * rows];
+            for tr in &self.tracks {
+                let cx = ((tr.px.x.max(0.0) as usize) * cols / w as usize).min(cols - 1);
+                let cy = ((tr.px.y.max(0.0) as usize) * rows / h as usize).min(rows - 1);
+                count[cy * cols + cx] += 1;
+            }
+            let allowed: Vec<bool> = count.iter().map(|&n| n < share).collect();
+            detect_in_cells(img, t, true, cols, rows, &allowed).unwrap_or_else(all)
+        } else {
+            all()
+        };
+        let corners: Vec<_> = raw
             .into_iter()
             .filter(|c| c.x >= b && c.y >= b && c.x + b < w && c.y + b < h)
             .collect();
@@ -426,6 +565,8 @@ impl FeatureTracker {
                     px,
                     bearing,
                     length: 1,
+                    predict_err_px: f64::INFINITY,
+                    flow_px: None,
                 });
                 self.next_id += 1;
                 added += 1;
@@ -435,10 +576,180 @@ impl FeatureTracker {
     }
 }
 
+/// A track that passed the KLT and the forward-backward check, before RANSAC.
+struct Candidate {
+    /// Index into the tracks.
+    track: usize,
+    px: Vector2<f64>,
+    bearing: Vector3<f64>,
+    /// Distance of the forward result from the seed's prediction (px).
+    predict_err_px: f64,
+    /// Forward result minus the gyro-only prediction (px).
+    flow_px: Vector2<f64>,
+}
+
+/// Per-axis median of the tracks' residual flows ([`Track::flow_px`]); zero when none has one.
+fn median_flow(tracks: &[Track]) -> Vector2<f64> {
+    let mut xs: Vec<f64> = tracks
+        .iter()
+        .filter_map(|t| t.flow_px.map(|f| f.x))
+        .collect();
+    let mut ys: Vec<f64> = tracks
+        .iter()
+        .filter_map(|t| t.flow_px.map(|f| f.y))
+        .collect();
+    if xs.is_empty() {
+        return Vector2::zeros();
+    }
+    let mid = xs.len() / 2;
+    let (_, x, _) = xs.select_nth_unstable_by(mid, f64::total_cmp);
+    let x = *x;
+    let (_, y, _) = ys.select_nth_unstable_by(mid, f64::total_cmp);
+    Vector2::new(x, *y)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use ftq_core::camera::reference_frame_camera;
+
+    /// Random cell values on a 7 px grid, bilinearly interpolated (corners at the cell
+    /// junctions), seen shifted by `(tx, ty)` px.
+    fn shifted(tx: f64, ty: f64) -> GrayImage {
+        let cell = |i: i64, j: i64| -> f64 {
+            let h = (i.wrapping_mul(73_856_093) ^ j.wrapping_mul(19_349_663)) as u64;
+            (Rng::new(h).below(256)) as f64
+        };
+        GrayImage::from_fn(376, 240, |x, y| {
+            let (u, v) = ((x as f64 - tx) / 7.0, (y as f64 - ty) / 7.0);
+            let (i, j) = (u.floor(), v.floor());
+            let (a, b) = (u - i, v - j);
+            let (i, j) = (i as i64, j as i64);
+            let s = cell(i, j) * (1.0 - a) * (1.0 - b)
+                + cell(i + 1, j) * a * (1.0 - b)
+                + cell(i, j + 1) * (1.0 - a) * b
+                + cell(i + 1, j + 1) * a * b;
+            s.round() as u8
+        })
+    }
+
+    /// Frames shifted by `steps` (px per frame) without a gyro: the tracks' pixels after
+    /// every frame, by id, and the tracker.
+    fn run_shifts(
+        params: TrackerParams,
+        steps: &[(f64, f64)],
+    ) -> (Vec<Vec<Track>>, Vec<(f64, f64)>) {
+        let cam = AnyCamera::from_info(&reference_frame_camera()).unwrap();
+        let mut tr = FeatureTracker::new(cam, params).unwrap();
+        let (mut tx, mut ty) = (0.0, 0.0);
+        let mut out = vec![];
+        let mut at = vec![];
+        for (k, s) in std::iter::once(&(0.0, 0.0)).chain(steps).enumerate() {
+            (tx, ty) = (tx + s.0, ty + s.1);
+            tr.process(&shifted(tx, ty), k as i64 * 20_000_000, None)
+                .unwrap();
+            out.push(tr.tracks().to_vec());
+            at.push((tx, ty));
+        }
+        (out, at)
+    }
+
+    #[test]
+    fn residual_flow_seeds_and_coarse_levels_on_demand_track_a_drift() {
+        // 5.8 px per frame (beyond the default's 2 x 1 px of level-0-only searches), then a
+        // change of 4.2 px in the flow: the level-0 searches seeded with the old flow fail
+        // or end far from it and are searched again on both levels.
+        let steps = [
+            (5.0, -3.0),
+            (5.0, -3.0),
+            (5.0, -3.0),
+            (2.0, 0.0),
+            (2.0, 0.0),
+        ];
+        let (frames, at) = run_shifts(TrackerParams::default(), &steps);
+        let first: std::collections::HashMap<u64, Vector2<f64>> =
+            frames[0].iter().map(|t| (t.id, t.px)).collect();
+        assert!(first.len() >= 70, "{} corners", first.len());
+        for (k, tracks) in frames.iter().enumerate().skip(1) {
+            let old: Vec<&Track> = tracks
+                .iter()
+                .filter(|t| first.contains_key(&t.id))
+                .collect();
+            assert!(
+                old.len() * 10 >= first.len() * 8,
+                "frame {k}: {} of {}",
+                old.len(),
+                first.len()
+            );
+            let mut err: Vec<f64> = old
+                .iter()
+                .map(|t| (t.px - first[&t.id] - Vector2::new(at[k].0, at[k].1)).norm())
+                .collect();
+            err.sort_by(f64::total_cmp);
+            assert!(
+                err[err.len() / 2] < 0.1,
+                "frame {k}: median error {}",
+                err[err.len() / 2]
+            );
+            // No gyro: the residual flow is the whole shift of the frame.
+            let step = Vector2::new(steps[k - 1].0, steps[k - 1].1);
+            let off = old
+                .iter()
+                .map(|t| t.flow_px.expect("a tracked track has a residual flow"))
+                .filter(|f| (f - step).norm() > 0.1)
+                .count();
+            assert!(
+                off * 20 <= old.len(),
+                "frame {k}: {off} of {} flows off",
+                old.len()
+            );
+            // Seeded by the residual flow: the constant drift is predicted to within the
+            // tracking noise (frames 2, 3 and 5), the change of frame 4 (|(3, -3)| px) is not;
+            // frame 1's new tracks are seeded with no flow (the whole |(5, -3)| px).
+            let mut pe: Vec<f64> = old.iter().map(|t| t.predict_err_px).collect();
+            pe.sort_by(f64::total_cmp);
+            let med = pe[pe.len() / 2];
+            match k {
+                2 | 3 | 5 => assert!(med < 0.2, "frame {k}: prediction error {med}"),
+                4 => assert!(
+                    (med - 4.24).abs() < 0.3,
+                    "frame {k}: prediction error {med}"
+                ),
+                _ => assert!(
+                    (med - 5.83).abs() < 0.3,
+                    "frame {k}: prediction error {med}"
+                ),
+            }
+        }
+        assert!(
+            frames[0]
+                .iter()
+                .all(|t| t.predict_err_px.is_infinite() && t.flow_px.is_none())
+        );
+        // The same tracks and pixels to within the tracking noise as searching every track on
+        // both levels from the gyro (here: identity) prediction.
+        let (plain, _) = run_shifts(
+            TrackerParams {
+                flow_prior: false,
+                coarse_on_demand_px: None,
+                ..TrackerParams::default()
+            },
+            &steps,
+        );
+        let last: std::collections::HashMap<u64, Vector2<f64>> =
+            plain[5].iter().map(|t| (t.id, t.px)).collect();
+        let common: Vec<f64> = frames[5]
+            .iter()
+            .filter_map(|t| last.get(&t.id).map(|p| (p - t.px).norm()))
+            .collect();
+        assert!(
+            common.len() * 10 >= last.len() * 9,
+            "{} of {}",
+            common.len(),
+            last.len()
+        );
+        assert!(common.iter().all(|&d| d < 0.05), "{common:?}");
+    }
 
     #[test]
     fn bad_parameters_are_errors() {
@@ -454,6 +765,14 @@ mod tests {
             },
             TrackerParams {
                 fb_threshold_px: 0.0,
+                ..TrackerParams::default()
+            },
+            TrackerParams {
+                coarse_on_demand_px: Some(f64::NAN),
+                ..TrackerParams::default()
+            },
+            TrackerParams {
+                coarse_on_demand_px: Some(-1.0),
                 ..TrackerParams::default()
             },
         ] {

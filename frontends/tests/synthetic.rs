@@ -267,12 +267,20 @@ fn frame_frontend_at_20_rad_s() {
 fn backward_pass_from_start_agrees_with_the_independent_one() {
     use ftq_frontends::tracker::BackwardPass;
     let rig = Rig::new(reference_frame_camera());
-    let fast = run_frames(&rig, TrackerParams::default());
+    // Forward passes that depend on the track alone (not on the median residual flow of the
+    // other tracks, nor on the previous frame's prediction error), so that a track with the
+    // same history has the same forward result in both runs.
+    let base = TrackerParams {
+        flow_prior: false,
+        coarse_on_demand_px: None,
+        ..TrackerParams::default()
+    };
+    let fast = run_frames(&rig, base.clone());
     let slow = run_frames(
         &rig,
         TrackerParams {
             backward: BackwardPass::Independent,
-            ..TrackerParams::default()
+            ..base
         },
     );
     // Where each track was detected: after the two runs' decisions differ, re-detection may
