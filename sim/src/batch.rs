@@ -341,12 +341,27 @@ impl Photoreceptor {
 }
 
 /// Per sample and lane: log intensity `x = ln I` and the low-pass factors `(E, G)` of the
-/// interval ending at the sample.
+/// interval ending at the sample. Where every lane is at the largest cut-off (`all_fast`, the
+/// common case in bright light) the factors are the interval's `(e_max, g_max)` and `e`, `g`
+/// are not written (read them through [`LogSample::eg`]).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LogSample {
     pub x: [f32; LANES],
     pub e: [f32; LANES],
     pub g: [f32; LANES],
+    pub all_fast: bool,
+}
+
+impl LogSample {
+    /// Lane `l`'s `(E, G)`, given the interval's factors at the largest cut-off.
+    #[inline(always)]
+    pub fn eg(&self, l: usize, e_max: f32, g_max: f32) -> (f32, f32) {
+        if self.all_fast {
+            (e_max, g_max)
+        } else {
+            (self.e[l], self.g[l])
+        }
+    }
 }
 
 /// `(E, G) = (e^-a, (1 - e^-a) / a)` (the event camera's low-pass step factors).
@@ -386,7 +401,8 @@ fn log_generic(
                 fast[i] = pr.k_bw * inten[i] >= pr.f_max;
             }
         }
-        if fast.contains(&false) {
+        o.all_fast = !fast.contains(&false);
+        if !o.all_fast {
             for i in 0..LANES {
                 let inten = if pr.log_texels {
                     fastmath::exp(o.x[i])
@@ -399,9 +415,6 @@ fn log_generic(
                 o.e[i] = if fast { st.e_max } else { e };
                 o.g[i] = if fast { st.g_max } else { g };
             }
-        } else {
-            o.e = [st.e_max; LANES];
-            o.g = [st.g_max; LANES];
         }
     }
 }
@@ -686,6 +699,141 @@ pub(crate) mod avx2 {
         }};
     }
 
+    /// The lanes' ground hits `(hx, hy)` and ray `z` components at one pose (the first half of
+    /// `reflect!`, same operations).
+    macro_rules! hit {
+        ($ln:expr, $pose:expr) => {{
+            let (ln, pose): (&Lanes, &RayPose) = ($ln, $pose);
+            let (r, p) = (&pose.r, &pose.p);
+            let row = |a: f32, b: f32, c: f32| {
+                let m = _mm256_add_ps(
+                    _mm256_mul_ps(_mm256_set1_ps(a), ln.bx),
+                    _mm256_mul_ps(_mm256_set1_ps(b), ln.by),
+                );
+                _mm256_add_ps(m, _mm256_mul_ps(_mm256_set1_ps(c), ln.bz))
+            };
+            let dz = row(r[6], r[7], r[8]);
+            let dx = row(r[0], r[1], r[2]);
+            let dy = row(r[3], r[4], r[5]);
+            let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
+            let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
+            let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
+            (hx, hy, dz)
+        }};
+    }
+
+    /// `bilinear!` for two points per lane, `(xa, ya)` and `(xb, yb)`, at one level, the two
+    /// reads interleaved stage by stage (each stage's two halves are independent, so the core
+    /// overlaps their latencies); each result bit-identical to `bilinear!`'s.
+    macro_rules! bilinear2 {
+        ($data:expr, $lv:expr, $xa:expr, $ya:expr, $xb:expr, $yb:expr) => {{
+            let (data, lv): (&[f32], &Level) = ($data, $lv);
+            let half = _mm256_set1_ps(0.5);
+            let one = _mm256_set1_epi32(1);
+            let coords = |x: __m256, y: __m256| {
+                let x = _mm256_sub_ps(_mm256_mul_ps(x, lv.s), half);
+                let y = _mm256_sub_ps(_mm256_mul_ps(y, lv.s), half);
+                (x, y)
+            };
+            let (xa, ya) = coords($xa, $ya);
+            let (xb, yb) = coords($xb, $yb);
+            let (xia, yia, xib, yib) = (floor_i(xa), floor_i(ya), floor_i(xb), floor_i(yb));
+            let fxa = _mm256_sub_ps(xa, _mm256_cvtepi32_ps(xia));
+            let fya = _mm256_sub_ps(ya, _mm256_cvtepi32_ps(yia));
+            let fxb = _mm256_sub_ps(xb, _mm256_cvtepi32_ps(xib));
+            let fyb = _mm256_sub_ps(yb, _mm256_cvtepi32_ps(yib));
+            let rows = |yi: __m256i| {
+                (
+                    _mm256_add_epi32(
+                        _mm256_mullo_epi32(_mm256_and_si256(yi, lv.hm), lv.w),
+                        lv.off,
+                    ),
+                    _mm256_add_epi32(
+                        _mm256_mullo_epi32(
+                            _mm256_and_si256(_mm256_add_epi32(yi, one), lv.hm),
+                            lv.w,
+                        ),
+                        lv.off,
+                    ),
+                )
+            };
+            let (xaa, xab) = (
+                _mm256_and_si256(xia, lv.wm),
+                _mm256_and_si256(_mm256_add_epi32(xia, one), lv.wm),
+            );
+            let (xba, xbb) = (
+                _mm256_and_si256(xib, lv.wm),
+                _mm256_and_si256(_mm256_add_epi32(xib, one), lv.wm),
+            );
+            let (ya0, ya1) = rows(yia);
+            let (yb0, yb1) = rows(yib);
+            let at_edge = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_or_si256(
+                _mm256_cmpeq_epi32(xaa, lv.wm),
+                _mm256_cmpeq_epi32(xba, lv.wm),
+            )));
+            let (qa, qb) = if at_edge == 0 {
+                // No lane of either point at its level's last column: row pairs.
+                let (a0, b0) = pairs(data, _mm256_add_epi32(ya0, xaa));
+                let (a1, b1) = pairs(data, _mm256_add_epi32(yb0, xba));
+                let (c0, e0) = pairs(data, _mm256_add_epi32(ya1, xaa));
+                let (c1, e1) = pairs(data, _mm256_add_epi32(yb1, xba));
+                ((a0, b0, c0, e0), (a1, b1, c1, e1))
+            } else {
+                (
+                    (
+                        gather(data, _mm256_add_epi32(ya0, xaa)),
+                        gather(data, _mm256_add_epi32(ya0, xab)),
+                        gather(data, _mm256_add_epi32(ya1, xaa)),
+                        gather(data, _mm256_add_epi32(ya1, xab)),
+                    ),
+                    (
+                        gather(data, _mm256_add_epi32(yb0, xba)),
+                        gather(data, _mm256_add_epi32(yb0, xbb)),
+                        gather(data, _mm256_add_epi32(yb1, xba)),
+                        gather(data, _mm256_add_epi32(yb1, xbb)),
+                    ),
+                )
+            };
+            let lerp = |(a, b, c, e): (__m256, __m256, __m256, __m256), fx: __m256, fy: __m256| {
+                let top = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), fx));
+                let bot = _mm256_add_ps(c, _mm256_mul_ps(_mm256_sub_ps(e, c), fx));
+                _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), fy))
+            };
+            (lerp(qa, fxa, fya), lerp(qb, fxb, fyb))
+        }};
+    }
+
+    /// `reflect!` at two poses, interleaved (see `bilinear2!`); each result bit-identical to
+    /// `reflect!`'s.
+    macro_rules! reflect2 {
+        ($tex:expr, $ln:expr, $pa:expr, $pb:expr) => {{
+            let (tex, ln, pa, pb): (&TexView, &Lanes, &RayPose, &RayPose) = ($tex, $ln, $pa, $pb);
+            let (hxa, hya, dza) = hit!(ln, pa);
+            let (hxb, hyb, dzb) = hit!(ln, pb);
+            let (a, b) = bilinear2!(tex.data, &ln.l0, hxa, hya, hxb, hyb);
+            let (va, vb) = if ln.any_coarse {
+                let (ca, cb) = bilinear2!(tex.data, &ln.l1, hxa, hya, hxb, hyb);
+                let tri = |a: __m256, c: __m256| {
+                    _mm256_blendv_ps(
+                        a,
+                        _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f)),
+                        ln.coarse,
+                    )
+                };
+                (tri(a, ca), tri(b, cb))
+            } else {
+                (a, b)
+            };
+            let mean = _mm256_set1_ps(tex.mean);
+            let fin = |v: __m256, dz: __m256, p: &RayPose| {
+                let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
+                let v = _mm256_blendv_ps(v, mean, miss);
+                if p.p[2] <= 0.0 { mean } else { v }
+            };
+            (fin(va, dza, pa), fin(vb, dzb, pb))
+        }};
+    }
+
     /// `fastmath::ln` and the rule of `lod_of`, lane by lane.
     #[target_feature(enable = "avx2")]
     pub fn lods(tex: &TexView, b: &[[f32; 3]], angle: &[f32], pose: &RayPose) -> [f32; LANES] {
@@ -948,8 +1096,7 @@ pub(crate) mod avx2 {
         let (k_bw, f_max) = (_mm256_set1_ps(pr.k_bw), _mm256_set1_ps(pr.f_max));
         let x_fast = _mm256_set1_ps(pr.x_fast());
         let one = _mm256_set1_ps(1.0);
-        for (s, o) in steps.iter().zip(out.iter_mut()) {
-            let refl = reflect!(tex, ln, s.pose);
+        let post = |s: &LogStep, o: &mut LogSample, refl: __m256| {
             let (inten, fast) = if pr.log_texels {
                 st(&mut o.x, refl);
                 (refl, _mm256_cmp_ps::<_CMP_GE_OQ>(refl, x_fast))
@@ -960,10 +1107,8 @@ pub(crate) mod avx2 {
                 (inten, _mm256_cmp_ps::<_CMP_GE_OQ>(fc, f_max))
             };
             let (e_max, g_max) = (_mm256_set1_ps(s.e_max), _mm256_set1_ps(s.g_max));
-            if _mm256_movemask_ps(fast) == 0xff {
-                st(&mut o.e, e_max);
-                st(&mut o.g, g_max);
-            } else {
+            o.all_fast = _mm256_movemask_ps(fast) == 0xff;
+            if !o.all_fast {
                 // Log texels: `inten` holds `x`, the photocurrent is `e^x`.
                 let inten = if pr.log_texels { exp8(inten) } else { inten };
                 let fc = _mm256_mul_ps(k_bw, inten);
@@ -979,6 +1124,22 @@ pub(crate) mod avx2 {
                 st(&mut o.e, _mm256_blendv_ps(e, e_max, fast));
                 st(&mut o.g, _mm256_blendv_ps(g, g_max, fast));
             }
+        };
+        // Two samples at a time (their reads interleaved, `reflect2!`), then each sample's
+        // photoreceptor factors.
+        let n = steps.len().min(out.len());
+        let mut k = 0;
+        while k < n {
+            let (r0, r1) = if k + 1 < n {
+                reflect2!(tex, ln, steps[k].pose, steps[k + 1].pose)
+            } else {
+                (reflect!(tex, ln, steps[k].pose), _mm256_setzero_ps())
+            };
+            for (j, refl) in [r0, r1].into_iter().enumerate().take(n - k) {
+                let (s, o) = (&steps[k + j], &mut out[k + j]);
+                post(s, o, refl);
+            }
+            k += 2;
         }
     }
 }
@@ -1169,10 +1330,16 @@ mod tests {
                 let mut got = want.clone();
                 log_generic(&view, &bn, &pr, &steps, &mut want);
                 log_samples_lods(&view, &b8, &lod8, nearest, &pr, &steps, &mut got);
-                for (w, g) in want.iter().zip(&got) {
-                    for (x, y) in [(w.x, g.x), (w.e, g.e), (w.g, g.g)] {
-                        assert_eq!(x.map(f32::to_bits), y.map(f32::to_bits), "{nearest}");
-                    }
+                for ((w, g), st) in want.iter().zip(&got).zip(&steps) {
+                    assert_eq!(w.all_fast, g.all_fast);
+                    let eg = |o: &LogSample| {
+                        std::array::from_fn::<_, LANES, _>(|i| {
+                            let (e, g) = o.eg(i, st.e_max, st.g_max);
+                            (e.to_bits(), g.to_bits())
+                        })
+                    };
+                    assert_eq!(w.x.map(f32::to_bits), g.x.map(f32::to_bits), "{nearest}");
+                    assert_eq!(eg(w), eg(g), "{nearest}");
                 }
             }
             for (k, st) in steps.iter().enumerate() {
@@ -1197,10 +1364,8 @@ mod tests {
                     };
                     for o in [&a[k], &b[k]] {
                         assert_eq!(o.x[i].to_bits(), x.to_bits());
-                        assert_eq!(
-                            (o.e[i].to_bits(), o.g[i].to_bits()),
-                            (e.to_bits(), g.to_bits())
-                        );
+                        let (oe, og) = o.eg(i, st.e_max, st.g_max);
+                        assert_eq!((oe.to_bits(), og.to_bits()), (e.to_bits(), g.to_bits()));
                     }
                 }
             }

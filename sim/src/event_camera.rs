@@ -40,8 +40,9 @@
 //!
 //! - `sampling = "adaptive"` (default): the array is cut into `tile_px` x `tile_px` tiles; the
 //!   motion `D_t` of each tile's four corners (pixel edges, same measure as the probes) gives its
-//!   own need `n_t`, and the tile takes every `floor(GRID n / n_t)`-th grid instant, so no interval
-//!   of the tile moves more than `max_px_per_sample` (the motion field of a ground plane is
+//!   own stride: every `s_t`-th grid instant with `s_t = floor(GRID n max_px_per_sample / D_t)`
+//!   (at most the minimum rate's stride), so no interval of the tile moves more than
+//!   `max_px_per_sample` (the motion field of a ground plane is
 //!   smooth, its magnitude largest at a tile's corners). Under a spin about the optical axis the
 //!   motion grows with the radius and the array averages ~0.6 of the probe count;
 //! - `sampling = "uniform"`: every pixel takes every `GRID`-th instant (the probe schedule; the
@@ -322,8 +323,21 @@ struct LogTexture {
     tex: Texture,
 }
 
+/// Stride on a grid of `n` instants for a tile whose image motion over the packet is `motion`
+/// px: the largest `s` with `s motion / n <= max_px` (the motion assumed uniform over the
+/// packet, as for the probe schedule), at most `n / n_min` (the minimum sampling rate) and at
+/// least `stride_lo` (the sample limit), within `1..=n`.
+fn tile_stride(n: usize, motion: f64, max_px: f64, n_min: usize, stride_lo: usize) -> usize {
+    let by_motion = if motion > 0.0 {
+        (n as f64 * max_px / motion).floor().min(n as f64) as usize
+    } else {
+        n
+    };
+    by_motion.min(n / n_min.max(1)).max(stride_lo).clamp(1, n)
+}
+
 /// Subdivision of the probe schedule into the global grid the tiles pick their instants from.
-const GRID: usize = 8;
+const GRID: usize = 16;
 
 /// Buckets of the packet sort per run of the parallel decode.
 const DECODE_RUN: usize = 64;
@@ -554,11 +568,16 @@ impl EventCamera {
         } else {
             Vec::new()
         };
+        // A tile's stride: the most grid steps whose motion `stride D_t / n` stays within
+        // `max_px_per_sample` (exact, no rounding of the tile's need to whole samples first),
+        // at most the minimum rate's and at least the sample limit's.
+        let n_min = count(0.0);
+        let stride_lo = n.div_ceil(p.max_samples_per_packet).max(1);
         for (k, tile) in self.tiles.iter_mut().enumerate() {
             tile.stride = if adaptive {
                 let m = tile_motion[k];
                 tile.motion = m;
-                (n / count(m)).clamp(1, n)
+                tile_stride(n, m, p.max_px_per_sample, n_min, stride_lo)
             } else {
                 GRID
             };
@@ -963,6 +982,32 @@ mod tests {
             slowest = slowest.min(t.motion);
         }
         assert!(slowest < 0.3 * s.motion_px, "{slowest} vs {}", s.motion_px);
+    }
+
+    #[test]
+    fn tile_stride_is_the_exact_motion_bound() {
+        // The old rule (the tile's need rounded up to whole samples first) for comparison.
+        let old = |n: usize, m: f64, n_min: usize| n / ((m.ceil() as usize).max(n_min).max(1));
+        let mut r = Rng::new(3);
+        for _ in 0..2000 {
+            let n_probe = 1 + (r.uniform() * 40.0) as usize;
+            let n = GRID * n_probe;
+            let m = r.uniform() * n_probe as f64;
+            let n_min = 1 + (r.uniform() * 2.0) as usize;
+            let s = tile_stride(n, m, 1.0, n_min, 1);
+            // Every interval moves at most 1 px, the stride is as long as that allows (or the
+            // minimum rate's), and never shorter than the old rule's.
+            assert!(s as f64 * m / n as f64 <= 1.0 + 1e-12, "{n} {m} {s}");
+            assert!(
+                (s + 1) as f64 * m / n as f64 > 1.0 || s == n / n_min || s == n,
+                "{n} {m} {s}"
+            );
+            assert!(s >= old(n, m, n_min), "{n} {m} {s} vs {}", old(n, m, n_min));
+            assert!((1..=n).contains(&s));
+        }
+        // The sample limit: at most `max_samples` samples even for absurd motion.
+        assert_eq!(tile_stride(800, 1e9, 1.0, 1, 2), 2);
+        assert_eq!(tile_stride(800, 0.0, 1.0, 1, 1), 800);
     }
 
     #[test]

@@ -228,8 +228,16 @@ fn run_scalar(
         for (l, p) in px.iter_mut().enumerate() {
             let simple = p.refractory_until <= iv.ta && p.next_noise > iv.tb;
             let n0 = out.events.len();
-            let v = (inp.x[l], inp.e[l], inp.g[l]);
-            p.step(iv, v, c, &mut rngs[l], out, xi + l as u16, yi);
+            let (e, g) = inp.eg(l, iv.e_max, iv.g_max);
+            p.step(
+                iv,
+                (inp.x[l], e, g),
+                c,
+                &mut rngs[l],
+                out,
+                xi + l as u16,
+                yi,
+            );
             let n = out.events.len() - n0;
             let done = simple && n == 1 && p.refractory_until >= iv.tb;
             if n > 0 && !done {
@@ -389,10 +397,15 @@ mod avx2 {
         for (iv, inp) in ivs.iter().zip(input) {
             let (x0, y0, r0) = (vx, vy, vyr);
             let x1 = ld(&inp.x);
+            let (ve, vg) = if inp.all_fast {
+                (_mm256_set1_ps(iv.e_max), _mm256_set1_ps(iv.g_max))
+            } else {
+                (ld(&inp.e), ld(&inp.g))
+            };
             // y1 = x1 + (y0 - x0) E - (x1 - x0) G, and the leak, as in `Pixel::step`.
             let y1 = _mm256_sub_ps(
-                _mm256_add_ps(x1, _mm256_mul_ps(_mm256_sub_ps(y0, x0), ld(&inp.e))),
-                _mm256_mul_ps(_mm256_sub_ps(x1, x0), ld(&inp.g)),
+                _mm256_add_ps(x1, _mm256_mul_ps(_mm256_sub_ps(y0, x0), ve)),
+                _mm256_mul_ps(_mm256_sub_ps(x1, x0), vg),
             );
             let r1 = _mm256_sub_ps(r0, _mm256_mul_ps(leak_con, _mm256_set1_ps(iv.dt)));
             let d = _mm256_sub_ps(y1, r1);
@@ -480,8 +493,16 @@ mod avx2 {
                     refractory_until: refr[l],
                     next_noise: noise[l],
                 };
-                let v = (inp.x[l], inp.e[l], inp.g[l]);
-                p.step(iv, v, c, &mut rngs[l], out, xi + l as u16, yi);
+                let (e, g) = inp.eg(l, iv.e_max, iv.g_max);
+                p.step(
+                    iv,
+                    (inp.x[l], e, g),
+                    c,
+                    &mut rngs[l],
+                    out,
+                    xi + l as u16,
+                    yi,
+                );
                 (x[l], y[l], yr[l]) = (p.x, p.y, p.y_ref);
                 (refr[l], noise[l]) = (p.refractory_until, p.next_noise);
             }
@@ -537,6 +558,8 @@ mod tests {
                 s.e[l] = r.uniform() as f32;
                 s.g[l] = r.uniform() as f32;
             }
+            // Some samples with every lane at the largest cut-off (`e`, `g` then unused).
+            s.all_fast = r.uniform() < 0.25;
             input.push(s);
         }
         let base = Rng::new(11);
@@ -558,8 +581,8 @@ mod tests {
             for (l, p) in b.iter_mut().enumerate() {
                 let mut rng = LazyRng::new(&base, 7 + l as u64);
                 for (iv, inp) in ivs.iter().zip(&input) {
-                    let v = (inp.x[l], inp.e[l], inp.g[l]);
-                    p.step(iv, v, &c, &mut rng, &mut ob, 3 + l as u16, 4);
+                    let (e, g) = inp.eg(l, iv.e_max, iv.g_max);
+                    p.step(iv, (inp.x[l], e, g), &c, &mut rng, &mut ob, 3 + l as u16, 4);
                 }
             }
             // The baseline build writes the keys in the AVX2 build's order, not just the same
