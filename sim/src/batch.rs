@@ -468,6 +468,55 @@ pub fn log_samples_lods(
     log_samples(tex, &bt, pr, steps, out)
 }
 
+/// Bearings and pixel angles of a full run of eight pixels, both as given and lane-major (the
+/// event camera sets them once per camera).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunGeom {
+    pub b: [[f32; 3]; LANES],
+    pub angle: [f32; LANES],
+    pub bx: [f32; LANES],
+    pub by: [f32; LANES],
+    pub bz: [f32; LANES],
+}
+
+impl RunGeom {
+    /// The run of bearings `b` and angles `angle`.
+    pub fn new(b: &[[f32; 3]; LANES], angle: &[f32; LANES]) -> Self {
+        RunGeom {
+            b: *b,
+            angle: *angle,
+            bx: b.map(|v| v[0]),
+            by: b.map(|v| v[1]),
+            bz: b.map(|v| v[2]),
+        }
+    }
+}
+
+/// [`lods`] of a full run at `pose_lod`, then [`log_samples_lods`] (the same bits), in one
+/// AVX2 function when the CPU has it: the levels, the nearest-level rounding and the batch set-up
+/// stay in registers, and with `nearest` the second level's constants are not looked up (a
+/// whole level never blends).
+#[allow(clippy::too_many_arguments)]
+pub fn log_samples_run(
+    tex: &TexView,
+    run: &RunGeom,
+    pose_lod: &RayPose,
+    nearest: bool,
+    pr: &Photoreceptor,
+    steps: &[LogStep],
+    out: &mut [LogSample],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if use_avx2() {
+        if let Some(t) = &tex.tables {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { avx2::log_run(tex, t, run, pose_lod, nearest, pr, steps, out) };
+        }
+    }
+    let lod = lods(tex, &run.b, &run.angle, pose_lod);
+    log_samples_lods(tex, &run.b, &lod, nearest, pr, steps, out)
+}
+
 /// `dst[i] = fastmath::ln(src[i] a + b)` (the same bits; eight at a time with AVX2): the
 /// log-domain texture's texels.
 pub fn ln_affine(src: &[f32], a: f32, b: f32, dst: &mut [f32]) {
@@ -843,8 +892,24 @@ pub(crate) mod avx2 {
             (bx[i], by[i], bz[i]) = (b[0], b[1], b[2]);
             al[i] = *a;
         }
+        let mut out = [0f32; LANES];
+        st(
+            &mut out,
+            lods_v(tex, (ld(&bx), ld(&by), ld(&bz)), ld(&al), pose),
+        );
+        out
+    }
+
+    /// [`lods`] of lanes in registers.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lods_v(
+        tex: &TexView,
+        (bx, by, bz): (__m256, __m256, __m256),
+        al: __m256,
+        pose: &RayPose,
+    ) -> __m256 {
         let (r, p) = (&pose.r, &pose.p);
-        let (bx, by, bz) = (ld(&bx), ld(&by), ld(&bz));
         let dz = _mm256_add_ps(
             _mm256_add_ps(
                 _mm256_mul_ps(_mm256_set1_ps(r[6]), bx),
@@ -854,7 +919,7 @@ pub(crate) mod avx2 {
         );
         let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
         let cos = _mm256_xor_ps(dz, _mm256_set1_ps(-0.0));
-        let fp = _mm256_div_ps(_mm256_mul_ps(t, ld(&al)), _mm256_sqrt_ps(cos));
+        let fp = _mm256_div_ps(_mm256_mul_ps(t, al), _mm256_sqrt_ps(cos));
         let q = _mm256_max_ps(
             _mm256_div_ps(fp, _mm256_set1_ps(tex.texel)),
             _mm256_set1_ps(1.0),
@@ -865,11 +930,11 @@ pub(crate) mod avx2 {
         );
         let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
         let l = _mm256_blendv_ps(l, _mm256_set1_ps(tex.sky), miss);
-        let mut out = [tex.sky; LANES];
         if p[2] > 0.0 {
-            st(&mut out, l);
+            l
+        } else {
+            _mm256_set1_ps(tex.sky)
         }
-        out
     }
 
     /// AVX2 build of `blur_generic`.
@@ -947,7 +1012,21 @@ pub(crate) mod avx2 {
         for (i, b) in b.iter().enumerate() {
             (bx[i], by[i], bz[i]) = (b[0], b[1], b[2]);
         }
-        let lod = ld(lod);
+        lanes_from_lods_v(tex, t, (ld(&bx), ld(&by), ld(&bz)), ld(lod), false)
+    }
+
+    /// [`lanes_from_lods`] of lanes in registers. `whole`: every `lod` is a whole number (the
+    /// nearest-level rule), so no lane blends and the second level is not looked up (`l1` is
+    /// then `l0`; `reflect!` reads it only where a lane blends).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes_from_lods_v(
+        tex: &TexView,
+        t: &LevelTables,
+        (bx, by, bz): (__m256, __m256, __m256),
+        lod: __m256,
+        whole: bool,
+    ) -> Lanes {
         let n = _mm256_set1_epi32(tex.levels.len() as i32);
         let one = _mm256_set1_epi32(1);
         // l0 = max(floor(lod), 0); f = lod - l0; l0 = min(l0, n - 1) (the order of `set`).
@@ -963,16 +1042,57 @@ pub(crate) mod avx2 {
             _mm256_castsi256_ps(_mm256_set1_epi32(-1)),
         );
         let l1 = _mm256_min_epi32(_mm256_add_epi32(l0, one), nm1);
+        let any_coarse = _mm256_movemask_ps(coarse) != 0;
+        debug_assert!(!(whole && any_coarse));
+        let l0 = level_of(t, l0);
+        let l1 = if whole && !any_coarse {
+            l0
+        } else {
+            level_of(t, l1)
+        };
         Lanes {
-            bx: ld(&bx),
-            by: ld(&by),
-            bz: ld(&bz),
-            l0: level_of(t, l0),
-            l1: level_of(t, l1),
+            bx,
+            by,
+            bz,
+            l0,
+            l1,
             f,
             coarse,
-            any_coarse: _mm256_movemask_ps(coarse) != 0,
+            any_coarse,
         }
+    }
+
+    /// AVX2 build of [`super::log_samples_run`].
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn log_run(
+        tex: &TexView,
+        t: &LevelTables,
+        run: &RunGeom,
+        pose_lod: &RayPose,
+        nearest: bool,
+        pr: &Photoreceptor,
+        steps: &[LogStep],
+        out: &mut [LogSample],
+    ) {
+        let b = (ld(&run.bx), ld(&run.by), ld(&run.bz));
+        let lod = lods_v(tex, b, ld(&run.angle), pose_lod);
+        // `set_nearest`'s rounding to a whole level: max(floor(lod + 0.5), 0).
+        let lod = if nearest {
+            _mm256_cvtepi32_ps(_mm256_max_epi32(
+                floor_i(_mm256_add_ps(lod, _mm256_set1_ps(0.5))),
+                _mm256_setzero_si256(),
+            ))
+        } else {
+            lod
+        };
+        log_lanes(
+            tex,
+            &lanes_from_lods_v(tex, t, b, lod, nearest),
+            pr,
+            steps,
+            out,
+        )
     }
 
     /// AVX2 build of [`super::blur_sum_lods`]: the lanes set up in registers, then the pose
@@ -1213,6 +1333,54 @@ mod tests {
             })
             .collect();
         (tex, poses, lanes)
+    }
+
+    /// The fused run kernel gives the bits of `lods` + `log_samples_lods` (both level rules,
+    /// both photoreceptor inputs, poses with and without ground).
+    #[test]
+    fn run_kernel_matches_lods_then_log_samples() {
+        let (tex, poses, lanes) = setup();
+        for log_texels in [false, true] {
+            let view = TexView::new(&tex);
+            let pr = Photoreceptor {
+                env: 3.0,
+                dark: 0.01,
+                k_bw: 300.0,
+                f_max: 600.0,
+                log_texels,
+            };
+            let steps: Vec<LogStep> = poses
+                .iter()
+                .enumerate()
+                .map(|(k, p)| LogStep {
+                    pose: p,
+                    dt: 1e-4 * (1 + k % 3) as f32,
+                    e_max: 0.1,
+                    g_max: 0.4,
+                })
+                .collect();
+            let b8: [[f32; 3]; LANES] = std::array::from_fn(|i| lanes[i].0);
+            let al: [f32; LANES] = std::array::from_fn(|i| 0.002 * (1 + i) as f32);
+            let run = RunGeom::new(&b8, &al);
+            for (pose_lod, nearest) in [(&poses[0], true), (&poses[5], true), (&poses[7], false)] {
+                let lod = lods(&view, &b8, &al, pose_lod);
+                let mut want = vec![LogSample::default(); steps.len()];
+                let mut got = want.clone();
+                log_samples_lods(&view, &b8, &lod, nearest, &pr, &steps, &mut want);
+                log_samples_run(&view, &run, pose_lod, nearest, &pr, &steps, &mut got);
+                for ((w, g), st) in want.iter().zip(&got).zip(&steps) {
+                    assert_eq!(w.x.map(f32::to_bits), g.x.map(f32::to_bits));
+                    assert_eq!(w.all_fast, g.all_fast);
+                    for i in 0..LANES {
+                        let (a, b) = (w.eg(i, st.e_max, st.g_max), g.eg(i, st.e_max, st.g_max));
+                        assert_eq!(
+                            (a.0.to_bits(), a.1.to_bits()),
+                            (b.0.to_bits(), b.1.to_bits())
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -120,8 +120,8 @@
 //! | `log_texture` | true | log-domain texture (see above): +0.03 % events against the `ln` of the reflectance reads, ~7 % less CPU |
 
 use crate::batch::{
-    Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, lods, log_samples, log_samples_lods,
-    lowpass_factors,
+    Batch, LANES, LogSample, LogStep, Photoreceptor, RunGeom, TexView, lods, log_samples,
+    log_samples_run, lowpass_factors,
 };
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::event_pixel::{Interval, Pixel, PixelConsts, TileOut, run_lanes};
@@ -286,6 +286,8 @@ struct Tile {
     pixels: Vec<Pixel>,
     bearings: Vec<[f32; 3]>,
     angles: Vec<f32>,
+    /// The full runs of eight pixels (row by row, left to right), lane-major.
+    runs: Vec<RunGeom>,
     rng: Rng,
     /// The packet's events (a buffer kept from packet to packet).
     out: TileOut,
@@ -371,6 +373,7 @@ impl EventCamera {
                     pixels: Vec::with_capacity(tw * th),
                     bearings: Vec::with_capacity(tw * th),
                     angles: Vec::with_capacity(tw * th),
+                    runs: Vec::new(),
                     rng: rng.fork(1000 + tiles.len() as u64),
                     out: TileOut::default(),
                     stride: 1,
@@ -382,6 +385,15 @@ impl EventCamera {
                         t.pixels.push(pixels[k]);
                         t.bearings.push(geom.bearings[k]);
                         t.angles.push(geom.pixel_angle[k]);
+                    }
+                }
+                for r in 0..th {
+                    for x in (0..tw).step_by(LANES).filter(|&x| x + LANES <= tw) {
+                        let k = r * tw + x;
+                        let b: &[[f32; 3]; LANES] =
+                            t.bearings[k..k + LANES].try_into().expect("eight");
+                        let a: &[f32; LANES] = t.angles[k..k + LANES].try_into().expect("eight");
+                        t.runs.push(RunGeom::new(b, a));
                     }
                 }
                 tiles.push(t);
@@ -673,15 +685,19 @@ impl EventCamera {
             // Runs of up to eight pixels of a tile row: their inputs over the packet in one
             // batch, then their crossings (pixel `k` of the tile draws its noise from
             // stream `k` of the tile's random state at the packet start).
+            let mut full_runs = tile.runs.iter();
             for (r, x0) in (0..rows).flat_map(|r| (0..tw).step_by(LANES).map(move |x| (r, x))) {
                 let nl = (tw - x0).min(LANES);
                 let k0 = r * tw + x0;
-                let (bs, als) = (&tile.bearings[k0..k0 + nl], &tile.angles[k0..k0 + nl]);
-                let lod = lods(&view, bs, als, &pose_lod);
-                if let Ok(b8) = <&[[f32; 3]; LANES]>::try_from(bs) {
-                    // A full run: the batch is set up in registers.
-                    log_samples_lods(&view, b8, &lod, !trilinear, &photo, &steps, &mut input);
+                if nl == LANES {
+                    // A full run: levels and batch set up in registers.
+                    let run = full_runs.next().expect("a full run");
+                    log_samples_run(
+                        &view, run, &pose_lod, !trilinear, &photo, &steps, &mut input,
+                    );
                 } else {
+                    let (bs, als) = (&tile.bearings[k0..k0 + nl], &tile.angles[k0..k0 + nl]);
+                    let lod = lods(&view, bs, als, &pose_lod);
                     let mut bt = Batch::default();
                     for l in 0..nl {
                         if trilinear {
