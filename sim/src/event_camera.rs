@@ -550,18 +550,42 @@ impl EventCamera {
         // Image motion over the packet, summed over the recorded poses inside it: at the probe
         // pixels (the global bound) and at every tile corner.
         let adaptive = self.params.sampling == Sampling::Adaptive;
-        let mut motion = 0.0;
-        let mut corner_motion = self.grid.corner_acc();
+        let mut segments = Vec::new();
         let mut prev = pose_start;
         for t in history.times_between(t0, t_ns).chain(std::iter::once(t_ns)) {
             let p = history.at(t).unwrap_or(pose_end);
-            motion += self.geom.probe_motion(&prev, &p);
-            if adaptive {
-                self.grid
-                    .accumulate_motion(&self.geom, &prev, &p, &mut corner_motion);
-            }
+            segments.push((prev, p));
             prev = p;
         }
+        // The segments' corner motions in parallel, then summed in trajectory order (the same
+        // sums as one accumulation segment after segment).
+        let (geom, grid) = (&self.geom, &self.grid);
+        let (motion, corner_motion) = rayon::join(
+            || {
+                segments
+                    .iter()
+                    .fold(0.0, |m, (a, b)| m + geom.probe_motion(a, b))
+            },
+            || {
+                let mut acc = grid.corner_acc();
+                if adaptive {
+                    let parts: Vec<Vec<f64>> = segments
+                        .par_iter()
+                        .map(|(a, b)| {
+                            let mut m = grid.corner_acc();
+                            grid.accumulate_motion(geom, a, b, &mut m);
+                            m
+                        })
+                        .collect();
+                    for m in &parts {
+                        for (a, v) in acc.iter_mut().zip(m) {
+                            *a += v;
+                        }
+                    }
+                }
+                acc
+            },
+        );
         let span_s = (t_ns - t0) as f64 * 1e-9;
         let p = &self.params;
         let count = |m: f64| {
