@@ -36,7 +36,7 @@
 //! give the largest image motion `D` over the packet, summed over the recorded trajectory, and
 //! the *probe schedule* has `n = max(ceil(D / max_px_per_sample), ceil(span min_sample_rate_hz))`
 //! uniform instants (at most `max_samples_per_packet`). The instants are taken from a global grid
-//! of `GRID n` uniform instants (`GRID` = 8):
+//! of `GRID n` uniform instants (`GRID` = 16):
 //!
 //! - `sampling = "adaptive"` (default): the array is cut into `tile_px` x `tile_px` tiles; the
 //!   motion `D_t` of each tile's four corners (pixel edges, same measure as the probes) gives its
