@@ -594,7 +594,9 @@ pub(crate) mod avx2 {
         unsafe { _mm256_storeu_si256(k.as_mut_ptr() as *mut __m256i, idx) };
         // SAFETY: every index is `off + (y & hm) w + (x & wm)`, inside its level (see
         // `bilinear` above), so inside `data`.
-        let g = |i: usize| unsafe { *data.get_unchecked(k[i] as usize) };
+        // (Indices are non-negative: `as u32` zero-extends for free, `as usize` from i32 would
+        // sign-extend with one more instruction per lane.)
+        let g = |i: usize| unsafe { *data.get_unchecked(k[i] as u32 as usize) };
         _mm256_set_ps(g(7), g(6), g(5), g(4), g(3), g(2), g(1), g(0))
     }
 
@@ -609,8 +611,9 @@ pub(crate) mod avx2 {
         // SAFETY: `k[i]` is a texel inside its level that is not at the end of its row (callers'
         // check), so `k[i] + 1` is the next texel of the same row, inside `data`.
         let q = |i: usize| unsafe {
-            debug_assert!((k[i] as usize) + 1 < data.len());
-            std::ptr::read_unaligned(data.as_ptr().add(k[i] as usize) as *const i64)
+            debug_assert!((k[i] as u32 as usize) + 1 < data.len());
+            // `as u32`: see `gather`.
+            std::ptr::read_unaligned(data.as_ptr().add(k[i] as u32 as usize) as *const i64)
         };
         // Lanes (0, 1, 4, 5) and (2, 3, 6, 7), so that one shuffle per output restores the order.
         let lo = _mm256_castsi256_ps(_mm256_set_epi64x(q(5), q(4), q(1), q(0)));
