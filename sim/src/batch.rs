@@ -613,7 +613,11 @@ pub(crate) mod avx2 {
         let q = |i: usize| unsafe {
             debug_assert!((k[i] as u32 as usize) + 1 < data.len());
             // `as u32`: see `gather`.
-            std::ptr::read_unaligned(data.as_ptr().add(k[i] as u32 as usize) as *const i64)
+            // A volatile read keeps the index a scalar load from the stored vector: otherwise
+            // it becomes a vector extract per lane, and the vector units are the busier ones
+            // here (measured: `log_lanes`' share of the samples -6 %).
+            let ki = std::ptr::read_volatile(&k[i]);
+            std::ptr::read_unaligned(data.as_ptr().add(ki as u32 as usize) as *const i64)
         };
         // Lanes (0, 1, 4, 5) and (2, 3, 6, 7), so that one shuffle per output restores the order.
         let lo = _mm256_castsi256_ps(_mm256_set_epi64x(q(5), q(4), q(1), q(0)));
