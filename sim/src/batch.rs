@@ -16,8 +16,15 @@
 //! ([`Batch::set`]); the reads of a lane then only compute texel addresses inside those levels.
 //! For a full run of eight pixels, [`blur_sum_lods`] and [`log_samples_lods`] do that set-up in
 //! AVX2 registers (the level constants looked up from 16-entry tables by in-register permutes),
-//! with the same values as `Batch::set`.
+//! with the same values as `Batch::set`; [`log_samples_run`] also computes the run's levels of
+//! detail there (the event camera's per-packet set-up in one kernel).
 //! Addresses wrap with the power-of-two masks of the level, so they are always inside it.
+//!
+//! The event camera's AVX2 pose loop reads two poses per iteration, the two reads interleaved
+//! stage by stage (`reflect2!`): one read is a long dependency chain (intersection, division,
+//! texel addresses, scalar loads, blend), and two independent chains side by side let the core
+//! overlap them. Where every lane of a sample is at the largest photoreceptor cut-off, its
+//! low-pass factors are the interval's and are not stored ([`LogSample::all_fast`]).
 
 use crate::fastmath;
 use crate::render::RayPose;
