@@ -16,8 +16,15 @@
 //! ([`Batch::set`]); the reads of a lane then only compute texel addresses inside those levels.
 //! For a full run of eight pixels, [`blur_sum_lods`] and [`log_samples_lods`] do that set-up in
 //! AVX2 registers (the level constants looked up from 16-entry tables by in-register permutes),
-//! with the same values as `Batch::set`.
+//! with the same values as `Batch::set`; [`log_samples_run`] also computes the run's levels of
+//! detail there (the event camera's per-packet set-up in one kernel).
 //! Addresses wrap with the power-of-two masks of the level, so they are always inside it.
+//!
+//! The event camera's AVX2 pose loop reads two poses per iteration, the two reads interleaved
+//! stage by stage (`reflect2!`): one read is a long dependency chain (intersection, division,
+//! texel addresses, scalar loads, blend), and two independent chains side by side let the core
+//! overlap them. Where every lane of a sample is at the largest photoreceptor cut-off, its
+//! low-pass factors are the interval's and are not stored ([`LogSample::all_fast`]).
 
 use crate::fastmath;
 use crate::render::RayPose;
@@ -359,12 +366,27 @@ impl Photoreceptor {
 }
 
 /// Per sample and lane: log intensity `x = ln I` and the low-pass factors `(E, G)` of the
-/// interval ending at the sample.
+/// interval ending at the sample. Where every lane is at the largest cut-off (`all_fast`, the
+/// common case in bright light) the factors are the interval's `(e_max, g_max)` and `e`, `g`
+/// are not written (read them through [`LogSample::eg`]).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LogSample {
     pub x: [f32; LANES],
     pub e: [f32; LANES],
     pub g: [f32; LANES],
+    pub all_fast: bool,
+}
+
+impl LogSample {
+    /// Lane `l`'s `(E, G)`, given the interval's factors at the largest cut-off.
+    #[inline(always)]
+    pub fn eg(&self, l: usize, e_max: f32, g_max: f32) -> (f32, f32) {
+        if self.all_fast {
+            (e_max, g_max)
+        } else {
+            (self.e[l], self.g[l])
+        }
+    }
 }
 
 /// `(E, G) = (e^-a, (1 - e^-a) / a)` (the event camera's low-pass step factors).
@@ -404,7 +426,8 @@ fn log_generic(
                 fast[i] = pr.k_bw * inten[i] >= pr.f_max;
             }
         }
-        if fast.contains(&false) {
+        o.all_fast = !fast.contains(&false);
+        if !o.all_fast {
             for i in 0..LANES {
                 let inten = if pr.log_texels {
                     fastmath::exp(o.x[i])
@@ -417,9 +440,6 @@ fn log_generic(
                 o.e[i] = if fast { st.e_max } else { e };
                 o.g[i] = if fast { st.g_max } else { g };
             }
-        } else {
-            o.e = [st.e_max; LANES];
-            o.g = [st.g_max; LANES];
         }
     }
 }
@@ -471,6 +491,55 @@ pub fn log_samples_lods(
         bt.set(tex, l, &b[l], lod[l]);
     }
     log_samples(tex, &bt, pr, steps, out)
+}
+
+/// Bearings and pixel angles of a full run of eight pixels, both as given and lane-major (the
+/// event camera sets them once per camera).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunGeom {
+    pub b: [[f32; 3]; LANES],
+    pub angle: [f32; LANES],
+    pub bx: [f32; LANES],
+    pub by: [f32; LANES],
+    pub bz: [f32; LANES],
+}
+
+impl RunGeom {
+    /// The run of bearings `b` and angles `angle`.
+    pub fn new(b: &[[f32; 3]; LANES], angle: &[f32; LANES]) -> Self {
+        RunGeom {
+            b: *b,
+            angle: *angle,
+            bx: b.map(|v| v[0]),
+            by: b.map(|v| v[1]),
+            bz: b.map(|v| v[2]),
+        }
+    }
+}
+
+/// [`lods`] of a full run at `pose_lod`, then [`log_samples_lods`] (the same bits), in one
+/// AVX2 function when the CPU has it: the levels, the nearest-level rounding and the batch set-up
+/// stay in registers, and with `nearest` the second level's constants are not looked up (a
+/// whole level never blends).
+#[allow(clippy::too_many_arguments)]
+pub fn log_samples_run(
+    tex: &TexView,
+    run: &RunGeom,
+    pose_lod: &RayPose,
+    nearest: bool,
+    pr: &Photoreceptor,
+    steps: &[LogStep],
+    out: &mut [LogSample],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if use_avx2() {
+        if let Some(t) = &tex.tables {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { avx2::log_run(tex, t, run, pose_lod, nearest, pr, steps, out) };
+        }
+    }
+    let lod = lods(tex, &run.b, &run.angle, pose_lod);
+    log_samples_lods(tex, &run.b, &lod, nearest, pr, steps, out)
 }
 
 /// `dst[i] = fastmath::ln(src[i] a + b)` (the same bits; eight at a time with AVX2): the
@@ -550,7 +619,9 @@ pub(crate) mod avx2 {
         unsafe { _mm256_storeu_si256(k.as_mut_ptr() as *mut __m256i, idx) };
         // SAFETY: every index is `off + (y & hm) w + (x & wm)`, inside its level (see
         // `bilinear` above), so inside `data`.
-        let g = |i: usize| unsafe { *data.get_unchecked(k[i] as usize) };
+        // (Indices are non-negative: `as u32` zero-extends for free, `as usize` from i32 would
+        // sign-extend with one more instruction per lane.)
+        let g = |i: usize| unsafe { *data.get_unchecked(k[i] as u32 as usize) };
         _mm256_set_ps(g(7), g(6), g(5), g(4), g(3), g(2), g(1), g(0))
     }
 
@@ -565,8 +636,13 @@ pub(crate) mod avx2 {
         // SAFETY: `k[i]` is a texel inside its level that is not at the end of its row (callers'
         // check), so `k[i] + 1` is the next texel of the same row, inside `data`.
         let q = |i: usize| unsafe {
-            debug_assert!((k[i] as usize) + 1 < data.len());
-            std::ptr::read_unaligned(data.as_ptr().add(k[i] as usize) as *const i64)
+            debug_assert!((k[i] as u32 as usize) + 1 < data.len());
+            // `as u32`: see `gather`.
+            // A volatile read keeps the index a scalar load from the stored vector: otherwise
+            // it becomes a vector extract per lane, and the vector units are the busier ones
+            // here (measured: `log_lanes`' share of the samples -6 %).
+            let ki = std::ptr::read_volatile(&k[i]);
+            std::ptr::read_unaligned(data.as_ptr().add(ki as u32 as usize) as *const i64)
         };
         // Lanes (0, 1, 4, 5) and (2, 3, 6, 7), so that one shuffle per output restores the order.
         let lo = _mm256_castsi256_ps(_mm256_set_epi64x(q(5), q(4), q(1), q(0)));
@@ -704,6 +780,141 @@ pub(crate) mod avx2 {
         }};
     }
 
+    /// The lanes' ground hits `(hx, hy)` and ray `z` components at one pose (the first half of
+    /// `reflect!`, same operations).
+    macro_rules! hit {
+        ($ln:expr, $pose:expr) => {{
+            let (ln, pose): (&Lanes, &RayPose) = ($ln, $pose);
+            let (r, p) = (&pose.r, &pose.p);
+            let row = |a: f32, b: f32, c: f32| {
+                let m = _mm256_add_ps(
+                    _mm256_mul_ps(_mm256_set1_ps(a), ln.bx),
+                    _mm256_mul_ps(_mm256_set1_ps(b), ln.by),
+                );
+                _mm256_add_ps(m, _mm256_mul_ps(_mm256_set1_ps(c), ln.bz))
+            };
+            let dz = row(r[6], r[7], r[8]);
+            let dx = row(r[0], r[1], r[2]);
+            let dy = row(r[3], r[4], r[5]);
+            let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
+            let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
+            let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
+            (hx, hy, dz)
+        }};
+    }
+
+    /// `bilinear!` for two points per lane, `(xa, ya)` and `(xb, yb)`, at one level, the two
+    /// reads interleaved stage by stage (each stage's two halves are independent, so the core
+    /// overlaps their latencies); each result bit-identical to `bilinear!`'s.
+    macro_rules! bilinear2 {
+        ($data:expr, $lv:expr, $xa:expr, $ya:expr, $xb:expr, $yb:expr) => {{
+            let (data, lv): (&[f32], &Level) = ($data, $lv);
+            let half = _mm256_set1_ps(0.5);
+            let one = _mm256_set1_epi32(1);
+            let coords = |x: __m256, y: __m256| {
+                let x = _mm256_sub_ps(_mm256_mul_ps(x, lv.s), half);
+                let y = _mm256_sub_ps(_mm256_mul_ps(y, lv.s), half);
+                (x, y)
+            };
+            let (xa, ya) = coords($xa, $ya);
+            let (xb, yb) = coords($xb, $yb);
+            let (xia, yia, xib, yib) = (floor_i(xa), floor_i(ya), floor_i(xb), floor_i(yb));
+            let fxa = _mm256_sub_ps(xa, _mm256_cvtepi32_ps(xia));
+            let fya = _mm256_sub_ps(ya, _mm256_cvtepi32_ps(yia));
+            let fxb = _mm256_sub_ps(xb, _mm256_cvtepi32_ps(xib));
+            let fyb = _mm256_sub_ps(yb, _mm256_cvtepi32_ps(yib));
+            let rows = |yi: __m256i| {
+                (
+                    _mm256_add_epi32(
+                        _mm256_mullo_epi32(_mm256_and_si256(yi, lv.hm), lv.w),
+                        lv.off,
+                    ),
+                    _mm256_add_epi32(
+                        _mm256_mullo_epi32(
+                            _mm256_and_si256(_mm256_add_epi32(yi, one), lv.hm),
+                            lv.w,
+                        ),
+                        lv.off,
+                    ),
+                )
+            };
+            let (xaa, xab) = (
+                _mm256_and_si256(xia, lv.wm),
+                _mm256_and_si256(_mm256_add_epi32(xia, one), lv.wm),
+            );
+            let (xba, xbb) = (
+                _mm256_and_si256(xib, lv.wm),
+                _mm256_and_si256(_mm256_add_epi32(xib, one), lv.wm),
+            );
+            let (ya0, ya1) = rows(yia);
+            let (yb0, yb1) = rows(yib);
+            let at_edge = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_or_si256(
+                _mm256_cmpeq_epi32(xaa, lv.wm),
+                _mm256_cmpeq_epi32(xba, lv.wm),
+            )));
+            let (qa, qb) = if at_edge == 0 {
+                // No lane of either point at its level's last column: row pairs.
+                let (a0, b0) = pairs(data, _mm256_add_epi32(ya0, xaa));
+                let (a1, b1) = pairs(data, _mm256_add_epi32(yb0, xba));
+                let (c0, e0) = pairs(data, _mm256_add_epi32(ya1, xaa));
+                let (c1, e1) = pairs(data, _mm256_add_epi32(yb1, xba));
+                ((a0, b0, c0, e0), (a1, b1, c1, e1))
+            } else {
+                (
+                    (
+                        gather(data, _mm256_add_epi32(ya0, xaa)),
+                        gather(data, _mm256_add_epi32(ya0, xab)),
+                        gather(data, _mm256_add_epi32(ya1, xaa)),
+                        gather(data, _mm256_add_epi32(ya1, xab)),
+                    ),
+                    (
+                        gather(data, _mm256_add_epi32(yb0, xba)),
+                        gather(data, _mm256_add_epi32(yb0, xbb)),
+                        gather(data, _mm256_add_epi32(yb1, xba)),
+                        gather(data, _mm256_add_epi32(yb1, xbb)),
+                    ),
+                )
+            };
+            let lerp = |(a, b, c, e): (__m256, __m256, __m256, __m256), fx: __m256, fy: __m256| {
+                let top = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), fx));
+                let bot = _mm256_add_ps(c, _mm256_mul_ps(_mm256_sub_ps(e, c), fx));
+                _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), fy))
+            };
+            (lerp(qa, fxa, fya), lerp(qb, fxb, fyb))
+        }};
+    }
+
+    /// `reflect!` at two poses, interleaved (see `bilinear2!`); each result bit-identical to
+    /// `reflect!`'s.
+    macro_rules! reflect2 {
+        ($tex:expr, $ln:expr, $pa:expr, $pb:expr) => {{
+            let (tex, ln, pa, pb): (&TexView, &Lanes, &RayPose, &RayPose) = ($tex, $ln, $pa, $pb);
+            let (hxa, hya, dza) = hit!(ln, pa);
+            let (hxb, hyb, dzb) = hit!(ln, pb);
+            let (a, b) = bilinear2!(tex.data, &ln.l0, hxa, hya, hxb, hyb);
+            let (va, vb) = if ln.any_coarse {
+                let (ca, cb) = bilinear2!(tex.data, &ln.l1, hxa, hya, hxb, hyb);
+                let tri = |a: __m256, c: __m256| {
+                    _mm256_blendv_ps(
+                        a,
+                        _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f)),
+                        ln.coarse,
+                    )
+                };
+                (tri(a, ca), tri(b, cb))
+            } else {
+                (a, b)
+            };
+            let mean = _mm256_set1_ps(tex.mean);
+            let fin = |v: __m256, dz: __m256, p: &RayPose| {
+                let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
+                let v = _mm256_blendv_ps(v, mean, miss);
+                if p.p[2] <= 0.0 { mean } else { v }
+            };
+            (fin(va, dza, pa), fin(vb, dzb, pb))
+        }};
+    }
+
     /// `fastmath::ln` and the rule of `lod_of`, lane by lane.
     #[target_feature(enable = "avx2")]
     pub fn lods(tex: &TexView, b: &[[f32; 3]], angle: &[f32], pose: &RayPose) -> [f32; LANES] {
@@ -713,8 +924,24 @@ pub(crate) mod avx2 {
             (bx[i], by[i], bz[i]) = (b[0], b[1], b[2]);
             al[i] = *a;
         }
+        let mut out = [0f32; LANES];
+        st(
+            &mut out,
+            lods_v(tex, (ld(&bx), ld(&by), ld(&bz)), ld(&al), pose),
+        );
+        out
+    }
+
+    /// [`lods`] of lanes in registers.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lods_v(
+        tex: &TexView,
+        (bx, by, bz): (__m256, __m256, __m256),
+        al: __m256,
+        pose: &RayPose,
+    ) -> __m256 {
         let (r, p) = (&pose.r, &pose.p);
-        let (bx, by, bz) = (ld(&bx), ld(&by), ld(&bz));
         let dz = _mm256_add_ps(
             _mm256_add_ps(
                 _mm256_mul_ps(_mm256_set1_ps(r[6]), bx),
@@ -724,7 +951,7 @@ pub(crate) mod avx2 {
         );
         let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
         let cos = _mm256_xor_ps(dz, _mm256_set1_ps(-0.0));
-        let fp = _mm256_div_ps(_mm256_mul_ps(t, ld(&al)), _mm256_sqrt_ps(cos));
+        let fp = _mm256_div_ps(_mm256_mul_ps(t, al), _mm256_sqrt_ps(cos));
         let q = _mm256_max_ps(
             _mm256_div_ps(fp, _mm256_set1_ps(tex.texel)),
             _mm256_set1_ps(1.0),
@@ -735,11 +962,11 @@ pub(crate) mod avx2 {
         );
         let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
         let l = _mm256_blendv_ps(l, _mm256_set1_ps(tex.sky), miss);
-        let mut out = [tex.sky; LANES];
         if p[2] > 0.0 {
-            st(&mut out, l);
+            l
+        } else {
+            _mm256_set1_ps(tex.sky)
         }
-        out
     }
 
     /// AVX2 build of `blur_generic`.
@@ -817,7 +1044,21 @@ pub(crate) mod avx2 {
         for (i, b) in b.iter().enumerate() {
             (bx[i], by[i], bz[i]) = (b[0], b[1], b[2]);
         }
-        let lod = ld(lod);
+        lanes_from_lods_v(tex, t, (ld(&bx), ld(&by), ld(&bz)), ld(lod), false)
+    }
+
+    /// [`lanes_from_lods`] of lanes in registers. `whole`: every `lod` is a whole number (the
+    /// nearest-level rule), so no lane blends and the second level is not looked up (`l1` is
+    /// then `l0`; `reflect!` reads it only where a lane blends).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes_from_lods_v(
+        tex: &TexView,
+        t: &LevelTables,
+        (bx, by, bz): (__m256, __m256, __m256),
+        lod: __m256,
+        whole: bool,
+    ) -> Lanes {
         let n = _mm256_set1_epi32(tex.levels.len() as i32);
         let one = _mm256_set1_epi32(1);
         // l0 = max(floor(lod), 0); f = lod - l0; l0 = min(l0, n - 1) (the order of `set`).
@@ -833,16 +1074,57 @@ pub(crate) mod avx2 {
             _mm256_castsi256_ps(_mm256_set1_epi32(-1)),
         );
         let l1 = _mm256_min_epi32(_mm256_add_epi32(l0, one), nm1);
+        let any_coarse = _mm256_movemask_ps(coarse) != 0;
+        debug_assert!(!(whole && any_coarse));
+        let l0 = level_of(t, l0);
+        let l1 = if whole && !any_coarse {
+            l0
+        } else {
+            level_of(t, l1)
+        };
         Lanes {
-            bx: ld(&bx),
-            by: ld(&by),
-            bz: ld(&bz),
-            l0: level_of(t, l0),
-            l1: level_of(t, l1),
+            bx,
+            by,
+            bz,
+            l0,
+            l1,
             f,
             coarse,
-            any_coarse: _mm256_movemask_ps(coarse) != 0,
+            any_coarse,
         }
+    }
+
+    /// AVX2 build of [`super::log_samples_run`].
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn log_run(
+        tex: &TexView,
+        t: &LevelTables,
+        run: &RunGeom,
+        pose_lod: &RayPose,
+        nearest: bool,
+        pr: &Photoreceptor,
+        steps: &[LogStep],
+        out: &mut [LogSample],
+    ) {
+        let b = (ld(&run.bx), ld(&run.by), ld(&run.bz));
+        let lod = lods_v(tex, b, ld(&run.angle), pose_lod);
+        // `set_nearest`'s rounding to a whole level: max(floor(lod + 0.5), 0).
+        let lod = if nearest {
+            _mm256_cvtepi32_ps(_mm256_max_epi32(
+                floor_i(_mm256_add_ps(lod, _mm256_set1_ps(0.5))),
+                _mm256_setzero_si256(),
+            ))
+        } else {
+            lod
+        };
+        log_lanes(
+            tex,
+            &lanes_from_lods_v(tex, t, b, lod, nearest),
+            pr,
+            steps,
+            out,
+        )
     }
 
     /// AVX2 build of [`super::blur_sum_lods`]: the lanes set up in registers, then the pose
@@ -966,8 +1248,7 @@ pub(crate) mod avx2 {
         let (k_bw, f_max) = (_mm256_set1_ps(pr.k_bw), _mm256_set1_ps(pr.f_max));
         let x_fast = _mm256_set1_ps(pr.x_fast());
         let one = _mm256_set1_ps(1.0);
-        for (s, o) in steps.iter().zip(out.iter_mut()) {
-            let refl = reflect!(tex, ln, s.pose);
+        let post = |s: &LogStep, o: &mut LogSample, refl: __m256| {
             let (inten, fast) = if pr.log_texels {
                 st(&mut o.x, refl);
                 (refl, _mm256_cmp_ps::<_CMP_GE_OQ>(refl, x_fast))
@@ -978,10 +1259,8 @@ pub(crate) mod avx2 {
                 (inten, _mm256_cmp_ps::<_CMP_GE_OQ>(fc, f_max))
             };
             let (e_max, g_max) = (_mm256_set1_ps(s.e_max), _mm256_set1_ps(s.g_max));
-            if _mm256_movemask_ps(fast) == 0xff {
-                st(&mut o.e, e_max);
-                st(&mut o.g, g_max);
-            } else {
+            o.all_fast = _mm256_movemask_ps(fast) == 0xff;
+            if !o.all_fast {
                 // Log texels: `inten` holds `x`, the photocurrent is `e^x`.
                 let inten = if pr.log_texels { exp8(inten) } else { inten };
                 let fc = _mm256_mul_ps(k_bw, inten);
@@ -997,6 +1276,22 @@ pub(crate) mod avx2 {
                 st(&mut o.e, _mm256_blendv_ps(e, e_max, fast));
                 st(&mut o.g, _mm256_blendv_ps(g, g_max, fast));
             }
+        };
+        // Two samples at a time (their reads interleaved, `reflect2!`), then each sample's
+        // photoreceptor factors.
+        let n = steps.len().min(out.len());
+        let mut k = 0;
+        while k < n {
+            let (r0, r1) = if k + 1 < n {
+                reflect2!(tex, ln, steps[k].pose, steps[k + 1].pose)
+            } else {
+                (reflect!(tex, ln, steps[k].pose), _mm256_setzero_ps())
+            };
+            for (j, refl) in [r0, r1].into_iter().enumerate().take(n - k) {
+                let (s, o) = (&steps[k + j], &mut out[k + j]);
+                post(s, o, refl);
+            }
+            k += 2;
         }
     }
 }
@@ -1070,6 +1365,54 @@ mod tests {
             })
             .collect();
         (tex, poses, lanes)
+    }
+
+    /// The fused run kernel gives the bits of `lods` + `log_samples_lods` (both level rules,
+    /// both photoreceptor inputs, poses with and without ground).
+    #[test]
+    fn run_kernel_matches_lods_then_log_samples() {
+        let (tex, poses, lanes) = setup();
+        for log_texels in [false, true] {
+            let view = TexView::new(&tex);
+            let pr = Photoreceptor {
+                env: 3.0,
+                dark: 0.01,
+                k_bw: 300.0,
+                f_max: 600.0,
+                log_texels,
+            };
+            let steps: Vec<LogStep> = poses
+                .iter()
+                .enumerate()
+                .map(|(k, p)| LogStep {
+                    pose: p,
+                    dt: 1e-4 * (1 + k % 3) as f32,
+                    e_max: 0.1,
+                    g_max: 0.4,
+                })
+                .collect();
+            let b8: [[f32; 3]; LANES] = std::array::from_fn(|i| lanes[i].0);
+            let al: [f32; LANES] = std::array::from_fn(|i| 0.002 * (1 + i) as f32);
+            let run = RunGeom::new(&b8, &al);
+            for (pose_lod, nearest) in [(&poses[0], true), (&poses[5], true), (&poses[7], false)] {
+                let lod = lods(&view, &b8, &al, pose_lod);
+                let mut want = vec![LogSample::default(); steps.len()];
+                let mut got = want.clone();
+                log_samples_lods(&view, &b8, &lod, nearest, &pr, &steps, &mut want);
+                log_samples_run(&view, &run, pose_lod, nearest, &pr, &steps, &mut got);
+                for ((w, g), st) in want.iter().zip(&got).zip(&steps) {
+                    assert_eq!(w.x.map(f32::to_bits), g.x.map(f32::to_bits));
+                    assert_eq!(w.all_fast, g.all_fast);
+                    for i in 0..LANES {
+                        let (a, b) = (w.eg(i, st.e_max, st.g_max), g.eg(i, st.e_max, st.g_max));
+                        assert_eq!(
+                            (a.0.to_bits(), a.1.to_bits()),
+                            (b.0.to_bits(), b.1.to_bits())
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]
@@ -1187,10 +1530,16 @@ mod tests {
                 let mut got = want.clone();
                 log_generic(&view, &bn, &pr, &steps, &mut want);
                 log_samples_lods(&view, &b8, &lod8, nearest, &pr, &steps, &mut got);
-                for (w, g) in want.iter().zip(&got) {
-                    for (x, y) in [(w.x, g.x), (w.e, g.e), (w.g, g.g)] {
-                        assert_eq!(x.map(f32::to_bits), y.map(f32::to_bits), "{nearest}");
-                    }
+                for ((w, g), st) in want.iter().zip(&got).zip(&steps) {
+                    assert_eq!(w.all_fast, g.all_fast);
+                    let eg = |o: &LogSample| {
+                        std::array::from_fn::<_, LANES, _>(|i| {
+                            let (e, g) = o.eg(i, st.e_max, st.g_max);
+                            (e.to_bits(), g.to_bits())
+                        })
+                    };
+                    assert_eq!(w.x.map(f32::to_bits), g.x.map(f32::to_bits), "{nearest}");
+                    assert_eq!(eg(w), eg(g), "{nearest}");
                 }
             }
             for (k, st) in steps.iter().enumerate() {
@@ -1215,10 +1564,8 @@ mod tests {
                     };
                     for o in [&a[k], &b[k]] {
                         assert_eq!(o.x[i].to_bits(), x.to_bits());
-                        assert_eq!(
-                            (o.e[i].to_bits(), o.g[i].to_bits()),
-                            (e.to_bits(), g.to_bits())
-                        );
+                        let (oe, og) = o.eg(i, st.e_max, st.g_max);
+                        assert_eq!((oe.to_bits(), og.to_bits()), (e.to_bits(), g.to_bits()));
                     }
                 }
             }

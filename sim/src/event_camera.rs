@@ -36,12 +36,13 @@
 //! give the largest image motion `D` over the packet, summed over the recorded trajectory, and
 //! the *probe schedule* has `n = max(ceil(D / max_px_per_sample), ceil(span min_sample_rate_hz))`
 //! uniform instants (at most `max_samples_per_packet`). The instants are taken from a global grid
-//! of `GRID n` uniform instants (`GRID` = 8):
+//! of `GRID n` uniform instants (`GRID` = 16):
 //!
 //! - `sampling = "adaptive"` (default): the array is cut into `tile_px` x `tile_px` tiles; the
 //!   motion `D_t` of each tile's four corners (pixel edges, same measure as the probes) gives its
-//!   own need `n_t`, and the tile takes every `floor(GRID n / n_t)`-th grid instant, so no interval
-//!   of the tile moves more than `max_px_per_sample` (the motion field of a ground plane is
+//!   own stride: every `s_t`-th grid instant with `s_t = floor(GRID n max_px_per_sample / D_t)`
+//!   (at most the minimum rate's stride), so no interval of the tile moves more than
+//!   `max_px_per_sample` (the motion field of a ground plane is
 //!   smooth, its magnitude largest at a tile's corners). Under a spin about the optical axis the
 //!   motion grows with the radius and the array averages ~0.6 of the probe count;
 //! - `sampling = "uniform"`: every pixel takes every `GRID`-th instant (the probe schedule; the
@@ -119,8 +120,8 @@
 //! | `log_texture` | true | log-domain texture (see above): +0.03 % events against the `ln` of the reflectance reads, ~7 % less CPU |
 
 use crate::batch::{
-    Batch, LANES, LogSample, LogStep, Photoreceptor, TexView, lods, log_samples, log_samples_lods,
-    lowpass_factors,
+    Batch, LANES, LogSample, LogStep, Photoreceptor, RunGeom, TexView, lods, log_samples,
+    log_samples_run, lowpass_factors,
 };
 use crate::error::{SimError, invalid, non_negative, positive};
 use crate::event_pixel::{Interval, Pixel, PixelConsts, TileOut, run_lanes};
@@ -285,6 +286,8 @@ struct Tile {
     pixels: Vec<Pixel>,
     bearings: Vec<[f32; 3]>,
     angles: Vec<f32>,
+    /// The full runs of eight pixels (row by row, left to right), lane-major.
+    runs: Vec<RunGeom>,
     rng: Rng,
     /// The packet's events (a buffer kept from packet to packet).
     out: TileOut,
@@ -322,8 +325,21 @@ struct LogTexture {
     tex: Texture,
 }
 
+/// Stride on a grid of `n` instants for a tile whose image motion over the packet is `motion`
+/// px: the largest `s` with `s motion / n <= max_px` (the motion assumed uniform over the
+/// packet, as for the probe schedule), at most `n / n_min` (the minimum sampling rate) and at
+/// least `stride_lo` (the sample limit), within `1..=n`.
+fn tile_stride(n: usize, motion: f64, max_px: f64, n_min: usize, stride_lo: usize) -> usize {
+    let by_motion = if motion > 0.0 {
+        (n as f64 * max_px / motion).floor().min(n as f64) as usize
+    } else {
+        n
+    };
+    by_motion.min(n / n_min.max(1)).max(stride_lo).clamp(1, n)
+}
+
 /// Subdivision of the probe schedule into the global grid the tiles pick their instants from.
-const GRID: usize = 8;
+const GRID: usize = 16;
 
 /// Buckets of the packet sort per run of the parallel decode.
 const DECODE_RUN: usize = 64;
@@ -357,6 +373,7 @@ impl EventCamera {
                     pixels: Vec::with_capacity(tw * th),
                     bearings: Vec::with_capacity(tw * th),
                     angles: Vec::with_capacity(tw * th),
+                    runs: Vec::new(),
                     rng: rng.fork(1000 + tiles.len() as u64),
                     out: TileOut::default(),
                     stride: 1,
@@ -368,6 +385,15 @@ impl EventCamera {
                         t.pixels.push(pixels[k]);
                         t.bearings.push(geom.bearings[k]);
                         t.angles.push(geom.pixel_angle[k]);
+                    }
+                }
+                for r in 0..th {
+                    for x in (0..tw).step_by(LANES).filter(|&x| x + LANES <= tw) {
+                        let k = r * tw + x;
+                        let b: &[[f32; 3]; LANES] =
+                            t.bearings[k..k + LANES].try_into().expect("eight");
+                        let a: &[f32; LANES] = t.angles[k..k + LANES].try_into().expect("eight");
+                        t.runs.push(RunGeom::new(b, a));
                     }
                 }
                 tiles.push(t);
@@ -524,18 +550,42 @@ impl EventCamera {
         // Image motion over the packet, summed over the recorded poses inside it: at the probe
         // pixels (the global bound) and at every tile corner.
         let adaptive = self.params.sampling == Sampling::Adaptive;
-        let mut motion = 0.0;
-        let mut corner_motion = self.grid.corner_acc();
+        let mut segments = Vec::new();
         let mut prev = pose_start;
         for t in history.times_between(t0, t_ns).chain(std::iter::once(t_ns)) {
             let p = history.at(t).unwrap_or(pose_end);
-            motion += self.geom.probe_motion(&prev, &p);
-            if adaptive {
-                self.grid
-                    .accumulate_motion(&self.geom, &prev, &p, &mut corner_motion);
-            }
+            segments.push((prev, p));
             prev = p;
         }
+        // The segments' corner motions in parallel, then summed in trajectory order (the same
+        // sums as one accumulation segment after segment).
+        let (geom, grid) = (&self.geom, &self.grid);
+        let (motion, corner_motion) = rayon::join(
+            || {
+                segments
+                    .iter()
+                    .fold(0.0, |m, (a, b)| m + geom.probe_motion(a, b))
+            },
+            || {
+                let mut acc = grid.corner_acc();
+                if adaptive {
+                    let parts: Vec<Vec<f64>> = segments
+                        .par_iter()
+                        .map(|(a, b)| {
+                            let mut m = grid.corner_acc();
+                            grid.accumulate_motion(geom, a, b, &mut m);
+                            m
+                        })
+                        .collect();
+                    for m in &parts {
+                        for (a, v) in acc.iter_mut().zip(m) {
+                            *a += v;
+                        }
+                    }
+                }
+                acc
+            },
+        );
         let span_s = (t_ns - t0) as f64 * 1e-9;
         let p = &self.params;
         let count = |m: f64| {
@@ -554,11 +604,16 @@ impl EventCamera {
         } else {
             Vec::new()
         };
+        // A tile's stride: the most grid steps whose motion `stride D_t / n` stays within
+        // `max_px_per_sample` (exact, no rounding of the tile's need to whole samples first),
+        // at most the minimum rate's and at least the sample limit's.
+        let n_min = count(0.0);
+        let stride_lo = n.div_ceil(p.max_samples_per_packet).max(1);
         for (k, tile) in self.tiles.iter_mut().enumerate() {
             tile.stride = if adaptive {
                 let m = tile_motion[k];
                 tile.motion = m;
-                (n / count(m)).clamp(1, n)
+                tile_stride(n, m, p.max_px_per_sample, n_min, stride_lo)
             } else {
                 GRID
             };
@@ -654,15 +709,19 @@ impl EventCamera {
             // Runs of up to eight pixels of a tile row: their inputs over the packet in one
             // batch, then their crossings (pixel `k` of the tile draws its noise from
             // stream `k` of the tile's random state at the packet start).
+            let mut full_runs = tile.runs.iter();
             for (r, x0) in (0..rows).flat_map(|r| (0..tw).step_by(LANES).map(move |x| (r, x))) {
                 let nl = (tw - x0).min(LANES);
                 let k0 = r * tw + x0;
-                let (bs, als) = (&tile.bearings[k0..k0 + nl], &tile.angles[k0..k0 + nl]);
-                let lod = lods(&view, bs, als, &pose_lod);
-                if let Ok(b8) = <&[[f32; 3]; LANES]>::try_from(bs) {
-                    // A full run: the batch is set up in registers.
-                    log_samples_lods(&view, b8, &lod, !trilinear, &photo, &steps, &mut input);
+                if nl == LANES {
+                    // A full run: levels and batch set up in registers.
+                    let run = full_runs.next().expect("a full run");
+                    log_samples_run(
+                        &view, run, &pose_lod, !trilinear, &photo, &steps, &mut input,
+                    );
                 } else {
+                    let (bs, als) = (&tile.bearings[k0..k0 + nl], &tile.angles[k0..k0 + nl]);
+                    let lod = lods(&view, bs, als, &pose_lod);
                     let mut bt = Batch::default();
                     for l in 0..nl {
                         if trilinear {
@@ -963,6 +1022,32 @@ mod tests {
             slowest = slowest.min(t.motion);
         }
         assert!(slowest < 0.3 * s.motion_px, "{slowest} vs {}", s.motion_px);
+    }
+
+    #[test]
+    fn tile_stride_is_the_exact_motion_bound() {
+        // The old rule (the tile's need rounded up to whole samples first) for comparison.
+        let old = |n: usize, m: f64, n_min: usize| n / ((m.ceil() as usize).max(n_min).max(1));
+        let mut r = Rng::new(3);
+        for _ in 0..2000 {
+            let n_probe = 1 + (r.uniform() * 40.0) as usize;
+            let n = GRID * n_probe;
+            let m = r.uniform() * n_probe as f64;
+            let n_min = 1 + (r.uniform() * 2.0) as usize;
+            let s = tile_stride(n, m, 1.0, n_min, 1);
+            // Every interval moves at most 1 px, the stride is as long as that allows (or the
+            // minimum rate's), and never shorter than the old rule's.
+            assert!(s as f64 * m / n as f64 <= 1.0 + 1e-12, "{n} {m} {s}");
+            assert!(
+                (s + 1) as f64 * m / n as f64 > 1.0 || s == n / n_min || s == n,
+                "{n} {m} {s}"
+            );
+            assert!(s >= old(n, m, n_min), "{n} {m} {s} vs {}", old(n, m, n_min));
+            assert!((1..=n).contains(&s));
+        }
+        // The sample limit: at most `max_samples` samples even for absurd motion.
+        assert_eq!(tile_stride(800, 1e9, 1.0, 1, 2), 2);
+        assert_eq!(tile_stride(800, 0.0, 1.0, 1, 1), 800);
     }
 
     #[test]
