@@ -743,45 +743,8 @@ pub(crate) mod avx2 {
         }
     }
 
-    /// Reflectance of the lanes at one pose (a macro, so that it is inlined into the pose
-    /// loops with the lane constants kept in registers where they fit).
-    macro_rules! reflect {
-        ($tex:expr, $ln:expr, $pose:expr) => {{
-            let (tex, ln, pose): (&TexView, &Lanes, &RayPose) = ($tex, $ln, $pose);
-            let (r, p) = (&pose.r, &pose.p);
-            let row = |a: f32, b: f32, c: f32| {
-                let m = _mm256_add_ps(
-                    _mm256_mul_ps(_mm256_set1_ps(a), ln.bx),
-                    _mm256_mul_ps(_mm256_set1_ps(b), ln.by),
-                );
-                _mm256_add_ps(m, _mm256_mul_ps(_mm256_set1_ps(c), ln.bz))
-            };
-            let dz = row(r[6], r[7], r[8]);
-            let dx = row(r[0], r[1], r[2]);
-            let dy = row(r[3], r[4], r[5]);
-            let t = _mm256_div_ps(_mm256_set1_ps(-p[2]), dz);
-            let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
-            let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
-            let a = bilinear!(tex.data, &ln.l0, hx, hy);
-            let v = if ln.any_coarse {
-                let c = bilinear!(tex.data, &ln.l1, hx, hy);
-                let tri = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f));
-                _mm256_blendv_ps(a, tri, ln.coarse)
-            } else {
-                a
-            };
-            let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
-            let v = _mm256_blendv_ps(v, _mm256_set1_ps(tex.mean), miss);
-            if p[2] <= 0.0 {
-                _mm256_set1_ps(tex.mean)
-            } else {
-                v
-            }
-        }};
-    }
-
     /// The lanes' ground hits `(hx, hy)` and ray `z` components at one pose (the first half of
-    /// `reflect!`, same operations).
+    /// `reflect!`).
     macro_rules! hit {
         ($ln:expr, $pose:expr) => {{
             let (ln, pose): (&Lanes, &RayPose) = ($ln, $pose);
@@ -800,6 +763,30 @@ pub(crate) mod avx2 {
             let hx = _mm256_add_ps(_mm256_set1_ps(p[0]), _mm256_mul_ps(t, dx));
             let hy = _mm256_add_ps(_mm256_set1_ps(p[1]), _mm256_mul_ps(t, dy));
             (hx, hy, dz)
+        }};
+    }
+
+    /// Reflectance of the lanes at one pose (a macro, so that it is inlined into the pose
+    /// loops with the lane constants kept in registers where they fit).
+    macro_rules! reflect {
+        ($tex:expr, $ln:expr, $pose:expr) => {{
+            let (tex, ln, pose): (&TexView, &Lanes, &RayPose) = ($tex, $ln, $pose);
+            let (hx, hy, dz) = hit!(ln, pose);
+            let a = bilinear!(tex.data, &ln.l0, hx, hy);
+            let v = if ln.any_coarse {
+                let c = bilinear!(tex.data, &ln.l1, hx, hy);
+                let tri = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(c, a), ln.f));
+                _mm256_blendv_ps(a, tri, ln.coarse)
+            } else {
+                a
+            };
+            let miss = _mm256_cmp_ps::<_CMP_GE_OQ>(dz, _mm256_set1_ps(-1e-4));
+            let v = _mm256_blendv_ps(v, _mm256_set1_ps(tex.mean), miss);
+            if pose.p[2] <= 0.0 {
+                _mm256_set1_ps(tex.mean)
+            } else {
+                v
+            }
         }};
     }
 
