@@ -5,10 +5,16 @@
 //! 1. build the padded pyramid ([`KltPyramid`], levels `0..=max_level`; no derivatives, the
 //!    warped-patch template of [`track_warped`] takes its own);
 //! 2. for every live track, predict its position and local affine map from the gyro rotation
-//!    ([`predict_pixel`]) and track it with [`track_warped`];
+//!    ([`predict_pixel`]), add the residual flow the track had in the last frame (the image
+//!    motion the gyro does not explain, mostly the camera's translation, which changes little
+//!    between frames: [`TrackerParams::flow_prior`]) and track it with [`track_warped`]; a
+//!    track whose last search ended within `coarse_on_demand_px` of its seed is searched on
+//!    level 0 only, and again on all levels if that fails or ends far away;
 //! 3. track the result back into the previous image (template warped by the inverse rotation;
 //!    by default started at the forward start on level 0 only, see [`BackwardPass`]) and drop
-//!    tracks whose round trip misses the start by more than `fb_threshold_px`;
+//!    tracks whose round trip misses the start by more than `fb_threshold_px`; a persistent
+//!    track whose forward result lies within `fb_skip_below_px` of its seed is kept without
+//!    the round trip (two independent cues, its own motion and the image, agree);
 //! 4. reject outliers with gyro-aided [`two_point_ransac`] on the undistorted bearings;
 //! 5. survivors keep their id and grow their length; when fewer than `redetect_below` tracks
 //!    remain, FAST corners are detected and bucketed ([`select_bucketed`]) away from existing
@@ -65,6 +71,13 @@ pub struct TrackerParams {
     /// new corners of the sparse cells, near the image edges, were lost sooner: 51 instead of
     /// 32 re-detections in 150 frames, so the whole-image FAST it saves came back).
     pub detect_in_sparse_cells: bool,
+    /// A persistent track whose forward result lies within this distance (px) of its seed
+    /// (gyro prediction plus residual flow) is kept without the backward pass: the search
+    /// ended where the track's own motion of the last frame predicted it, which a wrong match
+    /// rarely does, and RANSAC still checks it against the gyro rotation. Default 0.3 px: on
+    /// the estimator's spinning log the same ATE at ~20 % less front-end time (crate README).
+    /// `None`: every track takes the forward-backward check.
+    pub fb_skip_below_px: Option<f64>,
     /// RANSAC settings; `None` disables outlier rejection.
     pub ransac: Option<RansacParams>,
     /// Re-detect when fewer tracks than this survive.
@@ -95,6 +108,7 @@ impl Default for TrackerParams {
             coarse_on_demand_px: Some(1.0),
             flow_prior: true,
             detect_in_sparse_cells: false,
+            fb_skip_below_px: Some(0.3),
             ransac: Some(RansacParams::default()),
             redetect_below: 70,
             persistent_after: 3,
@@ -179,6 +193,8 @@ pub struct TrackStats {
     pub lost_klt: usize,
     /// Rejected by the forward-backward check.
     pub lost_fb: usize,
+    /// Kept without the forward-backward check ([`TrackerParams::fb_skip_below_px`]).
+    pub fb_skipped: usize,
     /// Rejected by RANSAC.
     pub lost_ransac: usize,
     /// New tracks from detection.
@@ -233,6 +249,14 @@ impl FeatureTracker {
         {
             return Err(FrontendError::BadParameter {
                 name: "coarse_on_demand_px",
+                why: format!("must be finite and non-negative, got {r}"),
+            });
+        }
+        if let Some(r) = params.fb_skip_below_px
+            && !(r.is_finite() && r >= 0.0)
+        {
+            return Err(FrontendError::BadParameter {
+                name: "fb_skip_below_px",
                 why: format!("must be finite and non-negative, got {r}"),
             });
         }
@@ -371,10 +395,25 @@ impl FeatureTracker {
         // Backward pass from the tracked positions.
         let mut back_seeds = Vec::with_capacity(seeds.len());
         let mut back_idx = Vec::with_capacity(seeds.len());
+        // Forward results accepted without the backward pass (`fb_skip_below_px`).
+        let mut passed = Vec::with_capacity(seeds.len());
         for (k, res) in fwd.iter().enumerate() {
             if !res.ok {
                 stats.lost_klt += 1;
                 continue;
+            }
+            if let Some(skip) = self.params.fb_skip_below_px {
+                let t = &self.tracks[idx[k]];
+                let s = &seeds[k];
+                let e = (res.pos[0] - s.predicted[0]).hypot(res.pos[1] - s.predicted[1]);
+                if t.length >= self.params.persistent_after
+                    && t.flow_px.is_some()
+                    && (e as f64) < skip
+                {
+                    passed.push(k);
+                    stats.fb_skipped += 1;
+                    continue;
+                }
             }
             let p1 = Vector2::new(res.pos[0] as f64, res.pos[1] as f64);
             match predict_pixel(&self.cam, &rt, &p1) {
@@ -419,6 +458,10 @@ impl FeatureTracker {
                 stats.lost_fb += 1;
                 continue;
             }
+            passed.push(k);
+        }
+        passed.sort_unstable();
+        for k in passed {
             let p1 = Vector2::new(fwd[k].pos[0] as f64, fwd[k].pos[1] as f64);
             let margin = 1.0;
             if !self.cam.in_image_margin(&p1, margin) {
@@ -633,25 +676,28 @@ mod tests {
         })
     }
 
-    /// Frames shifted by `steps` (px per frame) without a gyro: the tracks' pixels after
-    /// every frame, by id, and the tracker.
-    fn run_shifts(
-        params: TrackerParams,
-        steps: &[(f64, f64)],
-    ) -> (Vec<Vec<Track>>, Vec<(f64, f64)>) {
+    /// Per frame: the live tracks, the total shift, the counters.
+    type Shifts = (Vec<Vec<Track>>, Vec<(f64, f64)>, Vec<TrackStats>);
+
+    /// Frames shifted by `steps` (px per frame, after a first unshifted one) through a
+    /// tracker without a gyro.
+    fn run_shifts(params: TrackerParams, steps: &[(f64, f64)]) -> Shifts {
         let cam = AnyCamera::from_info(&reference_frame_camera()).unwrap();
         let mut tr = FeatureTracker::new(cam, params).unwrap();
         let (mut tx, mut ty) = (0.0, 0.0);
         let mut out = vec![];
         let mut at = vec![];
+        let mut stats = vec![];
         for (k, s) in std::iter::once(&(0.0, 0.0)).chain(steps).enumerate() {
             (tx, ty) = (tx + s.0, ty + s.1);
-            tr.process(&shifted(tx, ty), k as i64 * 20_000_000, None)
+            let o = tr
+                .process(&shifted(tx, ty), k as i64 * 20_000_000, None)
                 .unwrap();
             out.push(tr.tracks().to_vec());
             at.push((tx, ty));
+            stats.push(o.stats);
         }
-        (out, at)
+        (out, at, stats)
     }
 
     #[test]
@@ -666,7 +712,7 @@ mod tests {
             (2.0, 0.0),
             (2.0, 0.0),
         ];
-        let (frames, at) = run_shifts(TrackerParams::default(), &steps);
+        let (frames, at, stats) = run_shifts(TrackerParams::default(), &steps);
         let first: std::collections::HashMap<u64, Vector2<f64>> =
             frames[0].iter().map(|t| (t.id, t.px)).collect();
         assert!(first.len() >= 70, "{} corners", first.len());
@@ -726,12 +772,20 @@ mod tests {
                 .iter()
                 .all(|t| t.predict_err_px.is_infinite() && t.flow_px.is_none())
         );
+        // Persistent (3 frames) tracks predicted to within 0.3 px skip the backward pass:
+        // from frame 3 on while the drift holds, not at its change (frame 4), again after it.
+        let skipped: Vec<usize> = stats.iter().map(|s| s.fb_skipped).collect();
+        assert_eq!(&skipped[..3], &[0, 0, 0], "{skipped:?}");
+        assert!(skipped[3] * 10 >= frames[3].len() * 8, "{skipped:?}");
+        assert_eq!(skipped[4], 0, "{skipped:?}");
+        assert!(skipped[5] * 10 >= frames[5].len() * 8, "{skipped:?}");
         // The same tracks and pixels to within the tracking noise as searching every track on
-        // both levels from the gyro (here: identity) prediction.
-        let (plain, _) = run_shifts(
+        // both levels from the gyro (here: identity) prediction, with the backward pass.
+        let (plain, _, plain_stats) = run_shifts(
             TrackerParams {
                 flow_prior: false,
                 coarse_on_demand_px: None,
+                fb_skip_below_px: None,
                 ..TrackerParams::default()
             },
             &steps,
@@ -749,6 +803,7 @@ mod tests {
             last.len()
         );
         assert!(common.iter().all(|&d| d < 0.05), "{common:?}");
+        assert!(plain_stats.iter().all(|s| s.fb_skipped == 0));
     }
 
     #[test]
@@ -773,6 +828,10 @@ mod tests {
             },
             TrackerParams {
                 coarse_on_demand_px: Some(-1.0),
+                ..TrackerParams::default()
+            },
+            TrackerParams {
+                fb_skip_below_px: Some(f64::NAN),
                 ..TrackerParams::default()
             },
         ] {
