@@ -523,8 +523,14 @@ fn round_u8(v: f32) -> u8 {
     ((v + MAGIC).to_bits() & 0xFF) as u8
 }
 
+/// The real-data fixture shared with the integration tests.
+#[cfg(test)]
+#[path = "../tests/common/ecd.rs"]
+mod ecd_fixture;
+
 #[cfg(test)]
 mod tests {
+    use super::ecd_fixture as ecd;
     use super::*;
     use ftq_core::camera::reference_frame_camera;
 
@@ -684,7 +690,6 @@ mod tests {
     #[test]
     fn warp_error_on_bench_and_real_events() {
         use ftq_core::camera::reference_event_camera;
-        use ftq_core::msg::CameraModel;
         let bench_motion = WindowMotion {
             omega_c: Vector3::new(0.3, -0.2, 20.0),
             velocity_c: Some(Vector3::new(0.5, 0.1, 0.0)),
@@ -709,39 +714,8 @@ mod tests {
             );
             assert!(max < 0.01);
         }
-        let text = std::fs::read_to_string(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/data/ecd_slider_depth/events_chunk_first50k.txt"
-        ))
-        .unwrap();
-        let ev: Vec<Event> = text
-            .lines()
-            .filter(|l| !l.trim().is_empty())
-            .map(|l| {
-                let f: Vec<&str> = l.split_whitespace().collect();
-                Event {
-                    t_ns: (f[0].parse::<f64>().unwrap() * 1e9).round() as i64,
-                    x: f[1].parse().unwrap(),
-                    y: f[2].parse().unwrap(),
-                    polarity: f[3] == "1",
-                }
-            })
-            .collect();
-        let cam = AnyCamera::from_model(
-            240,
-            180,
-            &CameraModel::PinholeRadtan {
-                fx: 335.419462958,
-                fy: 335.352935612,
-                cx: 129.924663379,
-                cy: 99.1864303447,
-                k1: -0.138592767408,
-                k2: 0.0933736664192,
-                p1: -0.000335586987532,
-                p2: 0.000173720158228,
-            },
-        )
-        .unwrap();
+        let ev = ecd::events();
+        let cam = ecd::davis240();
         let b = EventFrameBuilder::new(cam);
         let slider = WindowMotion {
             omega_c: Vector3::zeros(),

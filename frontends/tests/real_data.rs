@@ -2,8 +2,7 @@
 //! EuRoC V1_01 (Kimera excerpt, with its IMU and calibration), EuRoC MH_01 (5 frames) and the
 //! Event Camera Dataset's slider_depth events.
 
-use ftq_core::camera::AnyCamera;
-use ftq_core::msg::{CameraInfo, CameraModel, Event, Image, ImuSample};
+use ftq_core::msg::{CameraInfo, CameraModel, Image, ImuSample};
 use ftq_frontends::GrayImage;
 use ftq_frontends::event_frame::{EventFrameBuilder, WindowMotion};
 use ftq_frontends::fast::{BucketParams, detect, select_bucketed};
@@ -13,6 +12,9 @@ use ftq_frontends::pyramid::KltPyramid;
 use ftq_frontends::tracker::{FeatureTracker, TrackerParams};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
 use std::collections::HashMap;
+
+#[path = "common/ecd.rs"]
+mod ecd;
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data");
 
@@ -250,48 +252,11 @@ fn frame_frontend_on_euroc_with_real_gyro() {
 }
 
 /// Test-local parser of the ECD text format `t x y p` (seconds, column, row, 1 = ON).
-fn ecd_events() -> Vec<Event> {
-    std::fs::read_to_string(format!("{DATA}/ecd_slider_depth/events_chunk_first50k.txt"))
-        .unwrap()
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let f: Vec<&str> = l.split_whitespace().collect();
-            let t: f64 = f[0].parse().unwrap();
-            Event {
-                t_ns: (t * 1e9).round() as i64,
-                x: f[1].parse().unwrap(),
-                y: f[2].parse().unwrap(),
-                polarity: f[3] == "1",
-            }
-        })
-        .collect()
-}
-
-fn davis240() -> AnyCamera {
-    // calib.txt: fx fy cx cy k1 k2 p1 p2 k3 (k3 = 0).
-    AnyCamera::from_model(
-        240,
-        180,
-        &CameraModel::PinholeRadtan {
-            fx: 335.419462958,
-            fy: 335.352935612,
-            cx: 129.924663379,
-            cy: 99.1864303447,
-            k1: -0.138592767408,
-            k2: 0.0933736664192,
-            p1: -0.000335586987532,
-            p2: 0.000173720158228,
-        },
-    )
-    .unwrap()
-}
-
 #[test]
 fn ecd_slider_event_frames_sharpen_and_track() {
-    let ev = ecd_events();
+    let ev = ecd::events();
     assert_eq!(ev.len(), 50_000);
-    let cam = davis240();
+    let cam = ecd::davis240();
     let mut b = EventFrameBuilder::new(cam);
     // The slider moves the camera along +x at ~0.318 m/s (groundtruth.txt: 0.1117 m at
     // 0.0223 s to 1.0624 m at 3.0218 s). Translation compensation needs a depth: the scene
