@@ -6,6 +6,8 @@ use super::*;
 use crate::imu::ImuBias;
 use crate::synthetic::{SpinScenario, SyntheticRun, generate};
 use ftq_core::camera::{AnyCamera, Extrinsic, reference_frame_camera};
+use ftq_core::msg::ImuSample;
+use nalgebra::Vector3;
 
 /// The reference frame camera and its extrinsic.
 fn reference_camera() -> (Arc<AnyCamera>, Extrinsic) {
@@ -469,4 +471,43 @@ fn fast_backend_matches_generic_solver_to_rounding() {
     let (dx, dc) = compare_backends(cfg, 1.0, true);
     eprintln!("fast vs generic, no kernel: worst state difference {dx:.2e}, final cost {dc:.2e}");
     assert!(dx < 1e-9 && dc < 1e-12, "{dx} {dc}");
+}
+
+/// The rotation angle about z of a frame's IMU segment for a yaw rate ramping at `alpha`
+/// (`w_z = alpha t`), point-sampled at 200 Hz, between frame times `t_from` and `t_to`, and the
+/// exact angle `alpha (t_to^2 - t_from^2) / 2`.
+fn ramp_segment_angle(alpha: f64, t_from: i64, t_to: i64) -> (f64, f64) {
+    let dt_ns = 5_000_000;
+    let sample = |k: i64| ImuSample {
+        t_ns: k * dt_ns,
+        acc: Vector3::new(0.0, 0.0, 9.81),
+        gyro: Vector3::new(0.0, 0.0, alpha * (k * dt_ns) as f64 * 1e-9),
+    };
+    let last = sample(t_from / dt_ns);
+    let imu: Vec<ImuSample> = (t_from / dt_ns + 1..=t_to / dt_ns).map(sample).collect();
+    let seg = window::imu_segment(
+        Default::default(),
+        ImuBias::default(),
+        t_from,
+        Some(last),
+        &imu,
+        t_to,
+    )
+    .unwrap();
+    let r = seg.preintegrated().delta_R();
+    let (a, b) = (t_from as f64 * 1e-9, t_to as f64 * 1e-9);
+    (r[(1, 0)].atan2(r[(0, 0)]), alpha * (b * b - a * a) / 2.0)
+}
+
+#[test]
+fn imu_segment_integrates_a_ramping_rate_without_lag() {
+    // 20 rad/s^2 over 0.1 s, a rotor failure's spin-up: holding each sample over its interval
+    // would lose alpha T dt / 2 = 5e-3 rad; the trapezoidal rule is exact for a linear rate
+    // when the frame times are sample times
+    let (got, want) = ramp_segment_angle(20.0, 1_000_000_000, 1_100_000_000);
+    assert!((got - want).abs() < 1e-9, "{got} vs {want}");
+    // frame times between samples: only the two partial end intervals err, each by at most
+    // alpha dt^2 / 2 = 2.5e-4 rad
+    let (got, want) = ramp_segment_angle(20.0, 1_002_000_000, 1_103_000_000);
+    assert!((got - want).abs() < 5e-4, "{got} vs {want}");
 }

@@ -148,6 +148,54 @@ struct Frame {
 /// A factor with its noise model.
 pub(super) type NoisyFactor = (Box<dyn Factor>, NoiseModel);
 
+/// The IMU segment from the frame at `t_from` to the frame at `t_to`: `last` is the newest IMU
+/// sample at or before `t_from` (from the previous batch), `imu` the samples since.
+///
+/// The samples are point samples of the body rate and specific force, so each interval
+/// between consecutive samples `(s_k, s_k+1)` is integrated with their mean (the trapezoidal
+/// rule: exact for a rate or force that is linear in time, error `O(dt^2)` per unit time). The
+/// sample-and-hold rule (`s_k` over the whole interval) delays the signal by half a sample:
+/// with the body rate ramping at `alpha` that is a rate error of `alpha dt / 2` (0.05 rad/s at
+/// 200 Hz and 20 rad/s^2, a rotor failure's spin-up), which the window took for a gyro bias
+/// and, in closed loop, turned into a constant world-position offset of 4-6 cm (issue 6;
+/// estimator/README.md). The partial intervals
+/// at the two ends (frame times fall between samples) use the mean of the samples around
+/// them; after the newest sample the newest sample is held (no later one is known).
+pub(crate) fn imu_segment(
+    params: crate::imu::PreintegrationParams,
+    bias: ImuBias,
+    t_from: Nanos,
+    last: Option<ImuSample>,
+    imu: &[ImuSample],
+    t_to: Nanos,
+) -> Result<ImuSegment, SmootherError> {
+    let mut seg = ImuSegment::new(params, bias);
+    let mut last = last;
+    let mut t = t_from;
+    for s in imu {
+        if let Some(l) = last
+            && s.t_ns > t
+        {
+            seg.push(ImuInterval {
+                acc: (l.acc + s.acc) * 0.5,
+                gyro: (l.gyro + s.gyro) * 0.5,
+                dt: (s.t_ns - t) as f64 * 1e-9,
+            })?;
+        }
+        t = t.max(s.t_ns);
+        last = Some(*s);
+    }
+    let l = last.ok_or(SmootherError::NoImu)?;
+    if t_to > t {
+        seg.push(ImuInterval {
+            acc: l.acc,
+            gyro: l.gyro,
+            dt: (t_to - t) as f64 * 1e-9,
+        })?;
+    }
+    Ok(seg)
+}
+
 impl Frame {
     /// The IMU factor from this frame to `next` (the following frame of the window) over
     /// [`Frame::to_next`], with its noise model; None without IMU data to the next frame.
@@ -378,30 +426,14 @@ impl<C: Camera + 'static> Smoother<C> {
         let (state, bias, segment) = match self.frames.back() {
             None => (self.init_state, self.init_bias, None),
             Some(prev) => {
-                let mut seg = ImuSegment::new(self.config.imu.preintegration, prev.bias);
-                let mut last = self.last_imu;
-                let mut t = prev.t_ns;
-                for s in input.imu {
-                    if let Some(l) = last
-                        && s.t_ns > t
-                    {
-                        seg.push(ImuInterval {
-                            acc: l.acc,
-                            gyro: l.gyro,
-                            dt: (s.t_ns - t) as f64 * 1e-9,
-                        })?;
-                    }
-                    t = t.max(s.t_ns);
-                    last = Some(*s);
-                }
-                let l = last.ok_or(SmootherError::NoImu)?;
-                if input.t_ns > t {
-                    seg.push(ImuInterval {
-                        acc: l.acc,
-                        gyro: l.gyro,
-                        dt: (input.t_ns - t) as f64 * 1e-9,
-                    })?;
-                }
+                let seg = imu_segment(
+                    self.config.imu.preintegration,
+                    prev.bias,
+                    prev.t_ns,
+                    self.last_imu,
+                    input.imu,
+                    input.t_ns,
+                )?;
                 if seg.preintegrated().is_empty() {
                     return Err(SmootherError::NoImu);
                 }
