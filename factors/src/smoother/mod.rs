@@ -28,7 +28,9 @@
 //!
 //! # Solve
 //!
-//! At every frame the state is predicted by the IMU, new tracks get an initial point from the
+//! At every frame the state is predicted by the IMU (each interval between two IMU samples
+//! integrated with their mean, the trapezoidal rule: holding a sample over its interval delays
+//! the rate by half a sample, see `window::imu_segment`), new tracks get an initial point from the
 //! caller's initializer (e.g. [`ground_plane_initializer`]), segments whose start bias moved far
 //! are re-integrated, and the window is optimized with the iteration budget of
 //! [`SolverConfig`] (default dogleg, 3 iterations, Schur complement on landmarks); with
