@@ -7,6 +7,8 @@ use serde::{Deserialize, Serialize};
 use crate::imu::PreintegrationParams;
 use crate::imu::factor::ReintegrationThresholds;
 
+use super::window::SmootherError;
+
 /// Top-level smoother configuration (TOML / JSON via serde).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -32,7 +34,9 @@ pub struct SmootherConfig {
     /// With `solve = "keyframes"`: a keyframe fewer than this many frames after the last solve
     /// is not solved at once; the solve waits until this many frames have passed (then the
     /// pending keyframe is solved with the frames since). Bounds the solve rate, e.g. 3 = at most
-    /// every 3rd frame (16.7 Hz at 50 Hz). Default 1 (every keyframe is solved).
+    /// every 3rd frame (16.7 Hz at 50 Hz). Default 1 (every keyframe is solved). At least 1,
+    /// and with `solve = "keyframes"` at most `max_unsolved_frames + 1` (solves are never
+    /// further apart than that; [`SmootherConfig::validate`]).
     pub min_solve_interval_frames: usize,
 }
 
@@ -54,6 +58,95 @@ impl Default for SmootherConfig {
             max_unsolved_frames: 4,
             min_solve_interval_frames: 1,
         }
+    }
+}
+
+impl SmootherConfig {
+    /// Check the values ([`Smoother::new`](super::Smoother::new) calls this; callers that load
+    /// a configuration call it to report a bad one at load time). The error is a
+    /// [`SmootherError::Config`] whose message starts with the offending key's path
+    /// (`window.keyframes`, `min_solve_interval_frames`, ...).
+    ///
+    /// Besides the ranges of single keys, with `solve = "keyframes"` two combinations that
+    /// would silently change the schedule are rejected:
+    /// - `min_solve_interval_frames > max_unsolved_frames + 1`: after `max_unsolved_frames`
+    ///   unsolved frames the next frame is solved anyway, so solves are never further apart than
+    ///   `max_unsolved_frames + 1` frames and a longer interval has no effect;
+    /// - `0 < landmarks.max_solved < keyframe.min_tracked`: a frame is left unsolved only when
+    ///   it observes at least `keyframe.min_tracked` solved landmarks, and at most
+    ///   `landmarks.max_solved` are solved, so every frame would be solved.
+    pub fn validate(&self) -> Result<(), SmootherError> {
+        let err = |m: String| Err(SmootherError::Config(m));
+        if self.window.keyframes < 2 {
+            return err(format!(
+                "window.keyframes = {} must be at least 2",
+                self.window.keyframes
+            ));
+        }
+        if self.solver.max_iterations == 0 {
+            return err("solver.max_iterations must be positive".into());
+        }
+        if self.min_solve_interval_frames == 0 {
+            return err("min_solve_interval_frames must be at least 1".into());
+        }
+        let ft = self.solver.function_tolerance;
+        if !(ft.is_finite() && ft >= 0.0) {
+            return err(format!(
+                "solver.function_tolerance = {ft} must be finite and >= 0"
+            ));
+        }
+        for (name, v) in [
+            ("reprojection.sigma_px", self.reprojection.sigma_px),
+            ("range_factor.sqrt_info", self.range_factor.sqrt_info),
+            ("fixation.sigma_position_m", self.fixation.sigma_position_m),
+            ("fixation.sigma_yaw_rad", self.fixation.sigma_yaw_rad),
+            ("attitude_prior.sigma_rad", self.attitude_prior.sigma_rad),
+            (
+                "initial_prior.sigma_rotation_rad",
+                self.initial_prior.sigma_rotation_rad,
+            ),
+            (
+                "initial_prior.sigma_position_m",
+                self.initial_prior.sigma_position_m,
+            ),
+            (
+                "initial_prior.sigma_velocity",
+                self.initial_prior.sigma_velocity,
+            ),
+            (
+                "initial_prior.sigma_acc_bias",
+                self.initial_prior.sigma_acc_bias,
+            ),
+            (
+                "initial_prior.sigma_gyro_bias",
+                self.initial_prior.sigma_gyro_bias,
+            ),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return err(format!("{name} = {v} must be positive"));
+            }
+        }
+        if self.solve == SolveSchedule::Keyframes {
+            if self.min_solve_interval_frames > self.max_unsolved_frames.saturating_add(1) {
+                return err(format!(
+                    "min_solve_interval_frames = {} must be at most max_unsolved_frames + 1 = {} \
+                     with solve = \"keyframes\" (a frame is solved anyway after \
+                     max_unsolved_frames unsolved frames, so a longer interval has no effect)",
+                    self.min_solve_interval_frames,
+                    self.max_unsolved_frames.saturating_add(1)
+                ));
+            }
+            let (cap, min) = (self.landmarks.max_solved, self.keyframe.min_tracked);
+            if cap > 0 && cap < min {
+                return err(format!(
+                    "landmarks.max_solved = {cap} must be 0 (all) or at least \
+                     keyframe.min_tracked = {min} with solve = \"keyframes\" (a frame that \
+                     observes fewer than keyframe.min_tracked solved landmarks is always solved, \
+                     so every frame would be)"
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -380,7 +473,9 @@ pub struct LandmarkConfig {
     /// frames together), ties by track id; the others keep their
     /// positions and are not used by [`crate::smoother::Smoother::solved_landmarks`] until a
     /// later solve takes them. The linearization, Schur elimination and trial costs scale with
-    /// the observations of the chosen landmarks. Default 0.
+    /// the observations of the chosen landmarks. Default 0. With `solve = "keyframes"` it must
+    /// be 0 or at least [`KeyframeConfig::min_tracked`] ([`SmootherConfig::validate`]): a
+    /// smaller cap would leave every frame with too few solved landmarks to skip its solve.
     pub max_solved: usize,
 }
 

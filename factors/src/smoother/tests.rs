@@ -172,6 +172,70 @@ fn config_round_trip_and_unknown_keys() {
     assert_eq!(back, SmootherConfig::default());
 }
 
+/// `SmootherConfig::validate`: the defaults pass; each bad value or contradictory schedule is
+/// an error naming its key(s); the schedule combinations only matter with `keyframes`.
+#[test]
+fn validate_names_the_bad_key() {
+    fn config_err(c: &SmootherConfig) -> String {
+        match c.validate() {
+            Err(SmootherError::Config(m)) => m,
+            other => panic!("expected a config error, got {other:?}"),
+        }
+    }
+    SmootherConfig::default().validate().unwrap();
+    let kf = SmootherConfig {
+        solve: SolveSchedule::Keyframes,
+        ..SmootherConfig::default()
+    };
+    kf.validate().unwrap();
+    let mut c = kf.clone();
+    c.window.keyframes = 1;
+    assert!(config_err(&c).starts_with("window.keyframes"));
+    let mut c = kf.clone();
+    c.min_solve_interval_frames = 0;
+    assert!(config_err(&c).starts_with("min_solve_interval_frames"));
+    let mut c = kf.clone();
+    c.fixation.sigma_yaw_rad = f64::NAN;
+    assert!(config_err(&c).starts_with("fixation.sigma_yaw_rad"));
+    // the longest interval that still has an effect: max_unsolved_frames + 1
+    let mut c = kf.clone();
+    c.max_unsolved_frames = 9;
+    c.min_solve_interval_frames = 10;
+    c.validate().unwrap();
+    c.min_solve_interval_frames = 11;
+    let m = config_err(&c);
+    assert!(
+        m.contains("min_solve_interval_frames") && m.contains("max_unsolved_frames"),
+        "{m}"
+    );
+    c.solve = SolveSchedule::EveryFrame;
+    c.validate().unwrap();
+    // a landmark cap below keyframe.min_tracked would solve every frame
+    let mut c = kf.clone();
+    c.landmarks.max_solved = c.keyframe.min_tracked - 1;
+    let m = config_err(&c);
+    assert!(
+        m.contains("landmarks.max_solved") && m.contains("keyframe.min_tracked"),
+        "{m}"
+    );
+    c.landmarks.max_solved = c.keyframe.min_tracked;
+    c.validate().unwrap();
+    c.landmarks.max_solved = 1;
+    c.solve = SolveSchedule::EveryFrame;
+    c.validate().unwrap();
+    // Smoother::new applies the same checks
+    let mut c = kf;
+    c.window.keyframes = 1;
+    let (camera, ext) = reference_camera();
+    let init = crate::imu::NavState {
+        R_WB: nalgebra::Matrix3::identity(),
+        p_BinW: Vector3::zeros(),
+        v_BinW: Vector3::zeros(),
+    };
+    let e = Smoother::new(c, camera, ext, init, ImuBias::default()).err();
+    assert!(matches!(e, Some(SmootherError::Config(m)) if m.starts_with("window.keyframes")));
+}
+
 #[test]
 fn solve_schedule_parses_and_unknown_values_are_errors() {
     let cfg: SmootherConfig = toml::from_str("solve = \"keyframes\"\n").unwrap();

@@ -289,6 +289,8 @@ pub struct Smoother<C: Camera + 'static> {
 
 impl<C: Camera + 'static> Smoother<C> {
     /// A smoother starting at `initial` (the state of the first frame) with bias `bias`.
+    /// A configuration that [`SmootherConfig::validate`] rejects is a
+    /// [`SmootherError::Config`].
     pub fn new(
         config: SmootherConfig,
         camera: Arc<C>,
@@ -296,63 +298,7 @@ impl<C: Camera + 'static> Smoother<C> {
         initial: NavState,
         bias: ImuBias,
     ) -> Result<Self, SmootherError> {
-        if config.window.keyframes < 2 {
-            return Err(SmootherError::Config(
-                "window.keyframes must be at least 2".into(),
-            ));
-        }
-        if config.solver.max_iterations == 0 {
-            return Err(SmootherError::Config(
-                "solver.max_iterations must be positive".into(),
-            ));
-        }
-        if config.min_solve_interval_frames == 0 {
-            return Err(SmootherError::Config(
-                "min_solve_interval_frames must be at least 1".into(),
-            ));
-        }
-        let ft = config.solver.function_tolerance;
-        if !(ft.is_finite() && ft >= 0.0) {
-            return Err(SmootherError::Config(format!(
-                "solver.function_tolerance = {ft} must be finite and >= 0"
-            )));
-        }
-        for (name, v) in [
-            ("reprojection.sigma_px", config.reprojection.sigma_px),
-            ("range_factor.sqrt_info", config.range_factor.sqrt_info),
-            (
-                "fixation.sigma_position_m",
-                config.fixation.sigma_position_m,
-            ),
-            ("fixation.sigma_yaw_rad", config.fixation.sigma_yaw_rad),
-            ("attitude_prior.sigma_rad", config.attitude_prior.sigma_rad),
-            (
-                "initial_prior.sigma_rotation_rad",
-                config.initial_prior.sigma_rotation_rad,
-            ),
-            (
-                "initial_prior.sigma_position_m",
-                config.initial_prior.sigma_position_m,
-            ),
-            (
-                "initial_prior.sigma_velocity",
-                config.initial_prior.sigma_velocity,
-            ),
-            (
-                "initial_prior.sigma_acc_bias",
-                config.initial_prior.sigma_acc_bias,
-            ),
-            (
-                "initial_prior.sigma_gyro_bias",
-                config.initial_prior.sigma_gyro_bias,
-            ),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(SmootherError::Config(format!(
-                    "{name} = {v} must be positive"
-                )));
-            }
-        }
+        config.validate()?;
         Ok(Smoother {
             config,
             camera,
