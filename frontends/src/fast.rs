@@ -286,6 +286,24 @@ pub(crate) fn detect_with(
     detect_masked(img, threshold, nonmax_suppression, simd, None)
 }
 
+/// The grid cell `(col, row)` of pixel `(x, y)` in a `cols x rows` grid over a `width x height`
+/// image: `(x cols / width, y rows / height)`, clamped to the last cell (the cells of
+/// [`select_bucketed`] and [`detect_in_cells`]). `cols` and `rows` must be at least 1.
+#[inline]
+pub fn cell_of(
+    x: usize,
+    y: usize,
+    cols: usize,
+    rows: usize,
+    width: usize,
+    height: usize,
+) -> (usize, usize) {
+    (
+        (x * cols / width.max(1)).min(cols - 1),
+        (y * rows / height.max(1)).min(rows - 1),
+    )
+}
+
 /// Which cells of a `cols x rows` grid over a `width x height` image are allowed; pixel
 /// `(x, y)` lies in cell `(x cols / width, y rows / height)` as in [`select_bucketed`].
 #[derive(Debug, Clone)]
@@ -301,7 +319,7 @@ struct CellMask {
 
 impl CellMask {
     fn new(width: usize, height: usize, cols: usize, rows: usize, allowed: &[bool]) -> Self {
-        let col_of = |x: usize| (x * cols / width).min(cols - 1);
+        let col_of = |x: usize| cell_of(x, 0, cols, 1, width, 1).0;
         let near = (0..rows)
             .map(|r| {
                 (0..width)
@@ -322,11 +340,11 @@ impl CellMask {
         }
     }
     fn row_of(&self, y: usize) -> usize {
-        (y * self.rows / self.height).min(self.rows - 1)
+        cell_of(0, y, 1, self.rows, 1, self.height).1
     }
     fn contains(&self, x: usize, y: usize) -> bool {
-        let c = (x * self.cols / self.width).min(self.cols - 1);
-        self.allowed[self.row_of(y) * self.cols + c]
+        let (c, r) = cell_of(x, y, self.cols, self.rows, self.width, self.height);
+        self.allowed[r * self.cols + c]
     }
     /// `out[x] = 1` where pixel `(x, y)` is within 1 px (8-neighbourhood) of an allowed cell.
     fn needed_columns(&self, y: usize, out: &mut [u8]) {
@@ -501,8 +519,7 @@ pub fn select_bucketed(
     let (cols, rows) = (params.cols.max(1), params.rows.max(1));
     let mut cells: Vec<Vec<Corner>> = vec![Vec::new(); cols * rows];
     for c in corners {
-        let cx = (c.x as usize * cols / width.max(1)).min(cols - 1);
-        let cy = (c.y as usize * rows / height.max(1)).min(rows - 1);
+        let (cx, cy) = cell_of(c.x as usize, c.y as usize, cols, rows, width, height);
         cells[cy * cols + cx].push(*c);
     }
     for cell in &mut cells {

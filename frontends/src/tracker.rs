@@ -23,7 +23,7 @@
 //!    frames (paper: 3); only then it is meant for triangulation.
 
 use crate::error::FrontendError;
-use crate::fast::{BucketParams, detect, detect_in_cells, select_bucketed};
+use crate::fast::{BucketParams, cell_of, detect, detect_in_cells, select_bucketed};
 use crate::image::GrayImage;
 use crate::klt::{LkResult, Seed, WarpedParams, track_warped};
 use crate::predict::predict_pixel;
@@ -55,9 +55,10 @@ pub struct TrackerParams {
     /// How the backward pass of the forward-backward check runs.
     pub backward: BackwardPass,
     /// Coarse pyramid levels on demand: a track whose previous forward result lay within this
-    /// distance (px) of its gyro prediction ([`Track::predict_err_px`]) is tracked on level 0
-    /// only, started at the prediction; when that fails, or ends more than twice this
-    /// distance from the prediction, it is tracked again on all levels. `None`: every track
+    /// distance (px) of its search seed (the gyro prediction, plus the residual flow with
+    /// [`Self::flow_prior`]; [`Track::predict_err_px`]) is tracked on level 0 only, started at
+    /// the seed; when that fails, or ends more than twice this distance from the seed, it is
+    /// tracked again on all levels. `None`: every track
     /// on all levels `0..=klt.max_level`.
     pub coarse_on_demand_px: Option<f64>,
     /// Start each track's search at its gyro prediction plus its residual flow of the last
@@ -159,8 +160,8 @@ pub struct Track {
     pub bearing: Vector3<f64>,
     /// Number of consecutive frames it has been observed in (1 when new).
     pub length: u32,
-    /// Distance (px) of the last forward KLT result from its gyro prediction (infinite for a
-    /// new track): how far the search had to go, which decides whether the next search may
+    /// Distance (px) of the last forward KLT result from its search seed (the gyro prediction,
+    /// plus the residual flow with [`TrackerParams::flow_prior`]; infinite for a new track): how far the search had to go, which decides whether the next search may
     /// skip the coarse pyramid levels ([`TrackerParams::coarse_on_demand_px`]).
     pub predict_err_px: f64,
     /// Residual flow of the last forward KLT: its result minus the gyro-only prediction (px;
@@ -582,8 +583,8 @@ impl FeatureTracker {
             let share = bp.max_features.div_ceil(cols * rows);
             let mut count = vec![0usize; cols * rows];
             for tr in &self.tracks {
-                let cx = ((tr.px.x.max(0.0) as usize) * cols / w as usize).min(cols - 1);
-                let cy = ((tr.px.y.max(0.0) as usize) * rows / h as usize).min(rows - 1);
+                let (x, y) = (tr.px.x.max(0.0) as usize, tr.px.y.max(0.0) as usize);
+                let (cx, cy) = cell_of(x, y, cols, rows, w as usize, h as usize);
                 count[cy * cols + cx] += 1;
             }
             let allowed: Vec<bool> = count.iter().map(|&n| n < share).collect();

@@ -251,7 +251,6 @@ fn frame_frontend_on_euroc_with_real_gyro() {
     );
 }
 
-/// Test-local parser of the ECD text format `t x y p` (seconds, column, row, 1 = ON).
 #[test]
 fn ecd_slider_event_frames_sharpen_and_track() {
     let ev = ecd::events();

@@ -269,10 +269,12 @@ fn backward_pass_from_start_agrees_with_the_independent_one() {
     let rig = Rig::new(reference_frame_camera());
     // Forward passes that depend on the track alone (not on the median residual flow of the
     // other tracks, nor on the previous frame's prediction error), so that a track with the
-    // same history has the same forward result in both runs.
+    // same history has the same forward result in both runs; every track takes the backward
+    // pass (no skip near the prediction), so the comparison covers all of them.
     let base = TrackerParams {
         flow_prior: false,
         coarse_on_demand_px: None,
+        fb_skip_below_px: None,
         ..TrackerParams::default()
     };
     let fast = run_frames(&rig, base.clone());
