@@ -372,8 +372,9 @@ impl Photoreceptor {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LogSample {
     pub x: [f32; LANES],
-    pub e: [f32; LANES],
-    pub g: [f32; LANES],
+    /// Only meaningful when `!all_fast` (stale otherwise: the buffer is reused across runs).
+    pub(crate) e: [f32; LANES],
+    pub(crate) g: [f32; LANES],
     pub all_fast: bool,
 }
 

@@ -595,8 +595,8 @@ impl EventCamera {
         };
         let n_probe = count(motion);
         // Global grid of `n = GRID n_probe` instants; the probe (uniform) schedule takes every
-        // GRID-th, a tile whose largest corner motion needs `n_t` samples every
-        // `floor(n / n_t)`-th (never coarser than its need, at most 1/GRID finer).
+        // GRID-th, a tile every `stride`-th (`tile_stride` below: the longest stride whose
+        // motion per sample stays within `max_px_per_sample`).
         let n = GRID * n_probe;
         let mut pixel_samples = 0usize;
         let tile_motion = if adaptive {
