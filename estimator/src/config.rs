@@ -256,4 +256,78 @@ mod tests {
             assert!(e.contains(word), "{bad}: {e}");
         }
     }
+
+    /// A bad `[vio.smoother]` table is an error at load time naming its key(s) (the smoother
+    /// itself is built only at the first frame, where the error would be a lost VIO).
+    #[test]
+    fn bad_smoother_tables_are_load_errors_naming_the_key() {
+        crate::pipeline::default_smoother_config()
+            .validate()
+            .unwrap();
+        for (bad, words) in [
+            (
+                "[vio.smoother]\nmin_solve_interval_frames = 0\n",
+                &["vio.smoother.min_solve_interval_frames"][..],
+            ),
+            (
+                "[vio.smoother.window]\nkeyframes = 1\n",
+                &["vio.smoother.window.keyframes"],
+            ),
+            (
+                "[vio.smoother.solver]\nmax_iterations = 0\n",
+                &["vio.smoother.solver.max_iterations"],
+            ),
+            // the estimator's max_unsolved_frames = 9: an interval of 11 could never act
+            (
+                "[vio.smoother]\nmin_solve_interval_frames = 11\n",
+                &["min_solve_interval_frames", "max_unsolved_frames"],
+            ),
+            (
+                "[vio.smoother.landmarks]\nmax_solved = 5\n",
+                &["vio.smoother.landmarks.max_solved", "keyframe.min_tracked"],
+            ),
+        ] {
+            let e = EstimatorConfig::from_toml_str(bad).unwrap_err().to_string();
+            assert!(words.iter().all(|w| e.contains(w)), "{bad}: {e}");
+        }
+        // the longest interval that still acts, and a cap at keyframe.min_tracked, are fine
+        EstimatorConfig::from_toml_str(
+            "[vio.smoother]\nmin_solve_interval_frames = 10\n[vio.smoother.landmarks]\nmax_solved = 20\n",
+        )
+        .unwrap();
+    }
+
+    /// The tracker keys of `[vio]` parse, default to ftq-frontends' own values (so the default
+    /// front-end is unchanged), turn off at 0 and reject bad values.
+    #[test]
+    fn tracker_keys_parse_with_the_front_end_defaults() {
+        use ftq_frontends::tracker::TrackerParams;
+        let d = EstimatorConfig::default().vio;
+        let t = d.tracker_params();
+        let f = TrackerParams::default();
+        assert_eq!(t.flow_prior, f.flow_prior);
+        assert_eq!(t.coarse_on_demand_px, f.coarse_on_demand_px);
+        assert_eq!(t.fb_skip_below_px, f.fb_skip_below_px);
+        let c = EstimatorConfig::from_toml_str(
+            "[vio]\nflow_prior = false\ncoarse_on_demand_px = 0.0\nfb_skip_below_px = 0.5\n",
+        )
+        .unwrap();
+        let t = c.vio.tracker_params();
+        assert!(!t.flow_prior);
+        assert_eq!(t.coarse_on_demand_px, None);
+        assert_eq!(t.fb_skip_below_px, Some(0.5));
+        let j = EstimatorConfig::from_json_str(r#"{"vio": {"fb_skip_below_px": 0}}"#).unwrap();
+        assert_eq!(j.vio.tracker_params().fb_skip_below_px, None);
+        for (bad, word) in [
+            (
+                "[vio]\ncoarse_on_demand_px = -1.0\n",
+                "vio.coarse_on_demand_px",
+            ),
+            ("[vio]\nfb_skip_below_px = nan\n", "vio.fb_skip_below_px"),
+            ("[vio]\nflow_priors = true\n", "flow_priors"),
+        ] {
+            let e = EstimatorConfig::from_toml_str(bad).unwrap_err().to_string();
+            assert!(e.contains(word), "{bad}: {e}");
+        }
+    }
 }

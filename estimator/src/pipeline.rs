@@ -178,6 +178,19 @@ pub struct VioConfig {
     pub max_features: usize,
     /// Re-detect when fewer tracks survive.
     pub redetect_below: usize,
+    /// Start each track's KLT search at its gyro prediction plus its residual flow of the
+    /// last frame (new tracks: the median of the others'); `false`: at the gyro prediction
+    /// alone (ftq-frontends `TrackerParams::flow_prior`). Default true.
+    pub flow_prior: bool,
+    /// A track whose previous search ended within this distance (px) of its seed is tracked on
+    /// pyramid level 0 only (again on all levels when that fails or ends more than twice this
+    /// far from the seed); 0 turns it off: every track on all levels (ftq-frontends
+    /// `TrackerParams::coarse_on_demand_px`). Default 1.0.
+    pub coarse_on_demand_px: f64,
+    /// A persistent track whose forward result lies within this distance (px) of its seed is
+    /// kept without the forward-backward check; 0 turns it off: every track is checked
+    /// (ftq-frontends `TrackerParams::fb_skip_below_px`). Default 0.3.
+    pub fb_skip_below_px: f64,
 }
 
 impl Default for VioConfig {
@@ -208,6 +221,9 @@ impl Default for VioConfig {
             klt_max_iters: 30,
             max_features: 100,
             redetect_below: 70,
+            flow_prior: true,
+            coarse_on_demand_px: 1.0,
+            fb_skip_below_px: 0.3,
         }
     }
 }
@@ -279,6 +295,34 @@ where
 }
 
 impl VioConfig {
+    /// The front-end tracker's settings: ftq-frontends' defaults with this section's tracker
+    /// keys (`fast_threshold`, `persistent_after`, `redetect_below`, `max_features`,
+    /// `klt_windows`, `klt_max_iters`, `flow_prior`, `coarse_on_demand_px`,
+    /// `fb_skip_below_px`; a distance of 0 is `None`, off). Meaningful after [`Self::validate`].
+    pub fn tracker_params(&self) -> TrackerParams {
+        let defaults = TrackerParams::default();
+        let off_at_zero = |v: f64| (v != 0.0).then_some(v);
+        TrackerParams {
+            fast_threshold: self.fast_threshold,
+            persistent_after: self.persistent_after,
+            redetect_below: self.redetect_below,
+            bucket: ftq_frontends::fast::BucketParams {
+                max_features: self.max_features,
+                ..defaults.bucket
+            },
+            klt: ftq_frontends::klt::WarpedParams {
+                windows: self.klt_windows.clone(),
+                max_level: self.klt_windows.len().saturating_sub(1),
+                max_iters: self.klt_max_iters,
+                ..defaults.klt.clone()
+            },
+            flow_prior: self.flow_prior,
+            coarse_on_demand_px: off_at_zero(self.coarse_on_demand_px),
+            fb_skip_below_px: off_at_zero(self.fb_skip_below_px),
+            ..defaults
+        }
+    }
+
     /// Check the values.
     pub fn validate(&self) -> Result<(), String> {
         if self.max_failed_frames == 0 {
@@ -301,6 +345,14 @@ impl VioConfig {
                 return Err(format!("{n} must be finite and > 0, got {v}"));
             }
         }
+        for (n, v) in [
+            ("vio.coarse_on_demand_px", self.coarse_on_demand_px),
+            ("vio.fb_skip_below_px", self.fb_skip_below_px),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{n} must be finite and >= 0 (0: off), got {v}"));
+            }
+        }
         if self.klt_windows.is_empty() || self.klt_windows.iter().any(|w| *w < 5 || *w > 64) {
             return Err(format!(
                 "vio.klt_windows must be 1..=4 windows of 5..=64 px, got {:?}",
@@ -310,6 +362,11 @@ impl VioConfig {
         if self.klt_windows.len() > 4 || self.klt_max_iters == 0 || self.max_features == 0 {
             return Err("vio.klt_windows (<= 4 levels), vio.klt_max_iters and vio.max_features must be >= 1".into());
         }
+        // the smoother is built lazily at the first frame: a bad table must fail here, at load
+        self.smoother.validate().map_err(|e| match e {
+            ftq_factors::smoother::SmootherError::Config(m) => format!("vio.smoother.{m}"),
+            e => format!("vio.smoother: {e}"),
+        })?;
         if self.smoother.range_factor.offset_in_body != [0.0; 3] {
             return Err(format!(
                 "vio.smoother.range_factor.offset_in_body is derived from the vehicle (height.p_rinb - d_ba); \
@@ -512,6 +569,22 @@ pub fn prior_at(prior: &StateEstimate, t_ns: Nanos) -> StateEstimate {
     }
 }
 
+/// The point at distance `depth` (m) from the camera centre along the camera-frame ray `b_c`
+/// of a body at `(R_WB, p_BinW)`: with `c = p + R_WB p_CinB` and `d = R_WB R_BC b_c`,
+/// `c + d depth / |d|` (a landmark's start without a range reading, `vio.default_depth_m`;
+/// both back-ends use it).
+fn point_at_depth(
+    r_wb: &Matrix3<f64>,
+    p_binw: &Vector3<f64>,
+    ext: &Extrinsic,
+    b_c: &Vector3<f64>,
+    depth: f64,
+) -> Vector3<f64> {
+    let c = p_binw + r_wb * ext.p_CinB;
+    let d = r_wb * ext.R_BC * b_c;
+    c + d * (depth / d.norm().max(1e-9))
+}
+
 /// Landmark initializer of the smoother: the pixel's ray from the camera meets the ground
 /// plane below the range sensor. With the smoother's (IMU) body state `(R, p)`, the sensor at
 /// `s = p + R o` (`o`: [`range_offset_in_imu`]) and the sensor's height `h = r cos(theta)
@@ -534,10 +607,7 @@ pub fn ground_initializer<'a, C: ftq_core::camera::Camera>(
         let r = &req.state.R_WB;
         let p = &req.state.p_BinW;
         let Some(h) = req.height_m else {
-            let depth = default_depth_m?;
-            let c = p + r * ext.p_CinB;
-            let d = r * ext.R_BC * b_c;
-            return Some(c + d * (depth / d.norm().max(1e-9)));
+            return Some(point_at_depth(r, p, ext, &b_c, default_depth_m?));
         };
         let z_g = p.z + (r * offset).z - h;
         let c = p + r * ext.p_CinB;
@@ -628,23 +698,7 @@ impl VioPipeline {
         }
         let mut smoother_cfg = cfg.smoother.clone();
         smoother_cfg.range_factor.offset_in_body = range_offset_in_imu(&p_rinb, &d_ba).into();
-        let defaults = TrackerParams::default();
-        let tracker = TrackerParams {
-            fast_threshold: cfg.fast_threshold,
-            persistent_after: cfg.persistent_after,
-            redetect_below: cfg.redetect_below,
-            bucket: ftq_frontends::fast::BucketParams {
-                max_features: cfg.max_features,
-                ..defaults.bucket
-            },
-            klt: ftq_frontends::klt::WarpedParams {
-                windows: cfg.klt_windows.clone(),
-                max_level: cfg.klt_windows.len() - 1,
-                max_iters: cfg.klt_max_iters,
-                ..defaults.klt.clone()
-            },
-            ..defaults
-        };
+        let tracker = cfg.tracker_params();
         let frontend = match cfg.frontend {
             FrontendKind::Frames => AnyFrontend::Frames(Box::new(
                 FrameFrontend::new(info, tracker).map_err(|e| e.to_string())?,
@@ -924,11 +978,13 @@ impl VioPipeline {
                     triangulate_ground(&o.bearing, &r_wb, &p_tri, &self.ext, r0).map(|l| l.p_LinW)
                 }),
                 // No range (e.g. EuRoC): a point at the default depth along the ray.
-                None => {
-                    let c = p_tri + r_wb * self.ext.p_CinB;
-                    let d = r_wb * self.ext.R_BC * o.bearing;
-                    Some(c + d * (self.cfg.default_depth_m / d.norm().max(1e-9)))
-                }
+                None => Some(point_at_depth(
+                    &r_wb,
+                    &p_tri,
+                    &self.ext,
+                    &o.bearing,
+                    self.cfg.default_depth_m,
+                )),
             };
             if let Some(p) = p_l {
                 self.landmarks.insert(
