@@ -3,7 +3,8 @@
 //! from the truth there, as `ftq fly` starts it one second after the take-off), the VIO pose's horizontal position error to truth
 //! at the pose's time, the fused estimate's error just before the pose is fused, the true
 //! horizontal speed and the pose's support; at the end the mean VIO and fused errors over the
-//! last half of the log (an offset frozen into the map shows as a constant mean):
+//! last half of the replayed span, from the start to the last VIO pose (an offset frozen into
+//! the map shows as a constant mean; "no poses" when the VIO gave none):
 //!
 //! ```text
 //! cargo run --release -p ftq-estimator --example pos_diag -- LOG.mcap frames|events [--start S] [--from S] [--to S] [CONFIG.toml|-]
@@ -60,7 +61,10 @@ impl VisualOdometry for Rec {
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
     if args.len() < 3 {
-        return Err("usage: pos_diag LOG.mcap frames|events [--from S] [--to S] [CONFIG]".into());
+        return Err(
+            "usage: pos_diag LOG.mcap frames|events [--start S] [--from S] [--to S] [CONFIG|-]"
+                .into(),
+        );
     }
     let frontend = args[2].parse()?;
     let (mut from, mut to, mut start, mut config) = (0.0, f64::INFINITY, 0.0, "-".to_string());
@@ -92,7 +96,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rows: rows.clone(),
     }));
     let gt = &s.ground_truth;
-    let t_start = s.imu[0].t_ns.max((start * 1e9) as i64);
+    let t0 = s.imu.first().ok_or("the log has no IMU samples")?.t_ns;
+    let t_start = t0.max((start * 1e9) as i64);
     let g0 = gt.iter().find(|g| g.t_ns >= t_start).ok_or("no gt")?;
     est.initialize(&StateEstimate {
         t_ns: g0.t_ns,
@@ -134,13 +139,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let rows = rows.lock().unwrap().clone();
+    let Some(t_end) = rows.last().map(|r| r.0) else {
+        println!("no poses");
+        return Ok(());
+    };
     let at = |t: i64| {
         let k = gt.partition_point(|g| g.t_ns < t).min(gt.len() - 1);
         &gt[k]
     };
     println!("   t_s  vio_ex  vio_ey  pri_ex  pri_ey  speed support");
-    let t_end = rows.last().map_or(0, |r| r.0);
-    let half = t_end / 2;
+    // the midpoint of the replayed span [t_start, last pose] (the last pose always counts)
+    let half = t_start + (t_end - t_start) / 2;
     let (mut sv, mut sp, mut n) = (Vector3::zeros(), Vector3::zeros(), 0.0);
     for (t, p, pr, sup) in &rows {
         let g = at(*t);

@@ -246,10 +246,14 @@ impl Default for VioConfig {
 ///   0.086 / 0.038 / 0.039 / 0.0088 m against 0.061 / 0.090 / 0.055 / 0.055 / 0.0122 m) at
 ///   0.3-0.46 instead of 1.0-1.35 ms on-CPU per frame (estimator README, "Solving at
 ///   keyframes");
-/// - `min_solve_interval_frames = 10`, `max_unsolved_frames = 9` (1 and 4): a keyframe is
-///   solved at the earliest 10 frames after the previous solve (5 Hz at 50 Hz; sooner only
-///   when the new frame sees fewer than `keyframe.min_tracked` solved landmarks), and at least
-///   every 10th frame is solved; the motion-only poses in between carry the trajectory. On the
+/// - `min_solve_interval_frames = 10`, `max_unsolved_frames = 9` (1 and 4): with these two
+///   defaults the window is solved at every 10th frame (5 Hz at 50 Hz), keyframe or not: a
+///   keyframe waits until 10 frames have passed since the last solve, and the 10th frame is
+///   solved anyway after 9 unsolved ones. The one exception is the rescue: a frame that sees
+///   fewer than `keyframe.min_tracked` solved landmarks (after the start or a loss) is solved
+///   at once. Keyframe selection still decides which frames stay in the window. The
+///   motion-only poses in between carry the trajectory. (`SmootherConfig::validate` rejects
+///   `min_solve_interval_frames > max_unsolved_frames + 1`, which could never act.) On the
 ///   two frame square logs and the 30 s frame hover: ATE 0.0589 / 0.0773 / 0.0079 m against
 ///   0.0598 / 0.0846 / 0.0081 m with every keyframe solved, back-end on-CPU 0.13-0.16 instead
 ///   of 0.36-0.41 ms per frame (estimator README, "Solving at 5 Hz").
