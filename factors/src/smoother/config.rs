@@ -166,7 +166,7 @@ pub enum SolveSchedule {
     /// new frame observes fewer than [`KeyframeConfig::min_tracked`] landmarks of the last
     /// solve (after the start or a loss, before the window has solved landmarks). An unsolved
     /// frame is still added to the window (landmarks initialized, IMU segment kept); its
-    /// estimate is the IMU prediction from the previous frame ([`FrameEstimate::solved`] is
+    /// estimate is the IMU prediction from the previous frame ([`FrameEstimate::solved`](super::FrameEstimate::solved) is
     /// false), which the caller may refine by a motion-only solve against
     /// [`Smoother::solved_landmarks`](super::Smoother::solved_landmarks).
     Keyframes,
