@@ -107,19 +107,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let log = ftq_data::read_mcap(&args[1], &Default::default())?;
     let s = &log.streams;
     let cfg = common::config(&config, frontend, false)?.with_range_mount(s.range_mount);
-    let info = match frontend {
-        ftq_estimator::FrontendKind::Frames => s.camera.as_ref(),
-        ftq_estimator::FrontendKind::Events => s.event_camera.as_ref(),
-    }
-    .ok_or("no camera")?;
     let rows = Arc::new(Mutex::new(Vec::new()));
     let losses = Arc::new(Mutex::new(Vec::new()));
-    let vio = VioPipeline::new(
-        cfg.vio.clone(),
-        info,
-        cfg.d_ba.into(),
-        cfg.height.p_rinb.into(),
-    )?;
+    let vio = common::vio_pipeline(&cfg, s)?;
     let mut est = Estimator::new(cfg)?.with_vio(Box::new(Rec {
         inner: vio,
         rows: rows.clone(),

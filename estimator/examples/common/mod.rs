@@ -33,3 +33,23 @@ pub fn config(
     }
     Ok(cfg)
 }
+
+/// The VIO pipeline of one run on the log `s`, on the camera of `cfg.vio.frontend` (an error when
+/// the log has no such camera), for examples that wrap it to record what it outputs.
+#[allow(dead_code)] // not every example that includes this module wraps the pipeline
+pub fn vio_pipeline(
+    cfg: &EstimatorConfig,
+    s: &Streams,
+) -> Result<ftq_estimator::pipeline::VioPipeline, Box<dyn Error>> {
+    let info = match cfg.vio.frontend {
+        FrontendKind::Frames => s.camera.as_ref(),
+        FrontendKind::Events => s.event_camera.as_ref(),
+    }
+    .ok_or("the log has no camera for this front-end")?;
+    Ok(ftq_estimator::pipeline::VioPipeline::new(
+        cfg.vio.clone(),
+        info,
+        cfg.d_ba.into(),
+        cfg.height.p_rinb.into(),
+    )?)
+}
