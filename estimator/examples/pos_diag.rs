@@ -11,6 +11,7 @@
 //! ```
 use ftq_core::msg::{ImuSample, RangeSample, StateEstimate};
 use ftq_estimator::pipeline::VioPipeline;
+use ftq_estimator::replay::feed_in_time_order;
 use ftq_estimator::{Estimator, VioOutput, VisualOdometry};
 use nalgebra::Vector3;
 use std::sync::{Arc, Mutex};
@@ -97,37 +98,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         omega_B: g0.omega_B,
     });
     // Streams merged by time (IMU first on ties, then range, frames, events).
-    let after = |t: i64| t >= t_start;
-    let (mut i, mut r, mut f, mut e) = (
-        s.imu.partition_point(|m| !after(m.t_ns)),
-        s.range.partition_point(|m| !after(m.t_ns)),
-        s.images.partition_point(|m| !after(m.t_ns)),
-        s.events.partition_point(|m| !after(m.t_ns)),
-    );
-    let big = i64::MAX;
-    loop {
-        let ti = s.imu.get(i).map_or(big, |m| m.t_ns);
-        let tr = s.range.get(r).map_or(big, |m| m.t_ns);
-        let tf = s.images.get(f).map_or(big, |m| m.t_ns);
-        let te = s.events.get(e).map_or(big, |m| m.t_ns);
-        let tmin = ti.min(tr).min(tf).min(te);
-        if tmin == big {
-            break;
-        }
-        if ti == tmin {
-            let _ = est.push_imu(&s.imu[i]);
-            i += 1;
-        } else if tr == tmin {
-            let _ = est.push_range(&s.range[r]);
-            r += 1;
-        } else if tf == tmin {
-            est.push_image(&s.images[f]);
-            f += 1;
-        } else {
-            est.push_events(&s.events[e]);
-            e += 1;
-        }
-    }
+    feed_in_time_order(&mut est, &s, t_start, i64::MAX, |_, _, _| {});
     let rows = rows.lock().unwrap().clone();
     let Some(t_end) = rows.last().map(|r| r.0) else {
         println!("no poses");

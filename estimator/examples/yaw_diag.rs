@@ -17,7 +17,7 @@
 use ftq_core::msg::{ImuSample, RangeSample, StateEstimate};
 use ftq_estimator::cf::{wrap_pi, yaw_of};
 use ftq_estimator::pipeline::VioPipeline;
-use ftq_estimator::replay::gt_at;
+use ftq_estimator::replay::{feed_in_time_order, gt_at};
 use ftq_estimator::{Estimator, VioOutput, VisualOdometry};
 use std::sync::{Arc, Mutex};
 
@@ -128,39 +128,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let t_stop = t_first.saturating_add((duration.min(1e6) * 1e9) as i64);
     // Per IMU sample: (t, fused yaw error, CF bias z, gyro_z - omega_z).
     let mut imu_rows: Vec<(i64, f64, f64, f64)> = Vec::new();
-    let (mut i, mut r, mut f, mut e) = (0, 0, 0, 0);
-    let big = i64::MAX;
-    loop {
-        let ti = s.imu.get(i).map_or(big, |m| m.t_ns);
-        let tr = s.range.get(r).map_or(big, |m| m.t_ns);
-        let tf = s.images.get(f).map_or(big, |m| m.t_ns);
-        let te = s.events.get(e).map_or(big, |m| m.t_ns);
-        let tmin = ti.min(tr).min(tf).min(te);
-        if tmin == big || tmin > t_stop {
-            break;
+    feed_in_time_order(&mut est, s, i64::MIN, t_stop, |est, m, accepted| {
+        if accepted
+            && let Some(g) = gt.get(gt.partition_point(|g| g.t_ns < m.t_ns))
+            && let Some((_, q)) = gt_at(gt, m.t_ns)
+        {
+            let ye = wrap_pi(yaw_of(&est.latest().q_WB) - yaw_of(&q));
+            let bz = est.complementary_filter().gyro_bias().z;
+            imu_rows.push((m.t_ns, ye, bz, m.gyro.z - g.omega_B.z));
         }
-        if ti == tmin {
-            let m = &s.imu[i];
-            if est.push_imu(m).is_ok()
-                && let Some(g) = gt.get(gt.partition_point(|g| g.t_ns < m.t_ns))
-                && let Some((_, q)) = gt_at(gt, m.t_ns)
-            {
-                let ye = wrap_pi(yaw_of(&est.latest().q_WB) - yaw_of(&q));
-                let bz = est.complementary_filter().gyro_bias().z;
-                imu_rows.push((m.t_ns, ye, bz, m.gyro.z - g.omega_B.z));
-            }
-            i += 1;
-        } else if tr == tmin {
-            let _ = est.push_range(&s.range[r]);
-            r += 1;
-        } else if tf == tmin {
-            est.push_image(&s.images[f]);
-            f += 1;
-        } else {
-            est.push_events(&s.events[e]);
-            e += 1;
-        }
-    }
+    });
     let rows = rows.lock().unwrap().clone();
     let losses = losses.lock().unwrap().clone();
     println!(

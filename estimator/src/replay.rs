@@ -13,7 +13,7 @@ use crate::error::EstimatorError;
 use crate::estimator::{Estimator, EstimatorStats};
 use crate::timing::StageTimes;
 use crate::vio::VioTimings;
-use ftq_core::msg::{GroundTruth, StateEstimate, Streams};
+use ftq_core::msg::{GroundTruth, ImuSample, StateEstimate, Streams};
 use ftq_core::time::{Nanos, ns_to_s};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -107,39 +107,17 @@ pub fn replay(
     }
     let t0 = Instant::now();
     let mut traj = Vec::with_capacity(streams.imu.len());
-    let (mut i, mut r, mut f, mut e) = (0usize, 0usize, 0usize, 0usize);
-    let big = Nanos::MAX;
     let t_stop = opts
         .duration_s
         .filter(|d| d.is_finite() && *d >= 0.0)
-        .map_or(big, |d| {
+        .map_or(Nanos::MAX, |d| {
             streams.imu[0].t_ns.saturating_add((d * 1e9) as Nanos)
         });
-    loop {
-        let ti = streams.imu.get(i).map_or(big, |m| m.t_ns);
-        let tr = streams.range.get(r).map_or(big, |m| m.t_ns);
-        let tf = streams.images.get(f).map_or(big, |m| m.t_ns);
-        let te = streams.events.get(e).map_or(big, |m| m.t_ns);
-        let tmin = ti.min(tr).min(tf).min(te);
-        if tmin == big || tmin > t_stop {
-            break;
+    feed_in_time_order(&mut est, streams, Nanos::MIN, t_stop, |est, _, accepted| {
+        if accepted {
+            traj.push(*est.latest());
         }
-        if ti == tmin {
-            if est.push_imu(&streams.imu[i]).is_ok() {
-                traj.push(*est.latest());
-            }
-            i += 1;
-        } else if tr == tmin {
-            let _ = est.push_range(&streams.range[r]);
-            r += 1;
-        } else if tf == tmin {
-            est.push_image(&streams.images[f]);
-            f += 1;
-        } else {
-            est.push_events(&streams.events[e]);
-            e += 1;
-        }
-    }
+    });
     let wall_s = t0.elapsed().as_secs_f64();
     let duration_s =
         ns_to_s(traj.last().map_or(streams.imu[0].t_ns, |s| s.t_ns) - streams.imu[0].t_ns);
@@ -157,6 +135,52 @@ pub fn replay(
         wall_s,
         duration_s,
     })
+}
+
+/// Feed the messages of `streams` stamped in `[t_from, t_stop]` to `est`, merged by timestamp
+/// (IMU first on ties, then range, frames, events, so that a camera input sees the IMU up to
+/// its own time); after each IMU sample, `after_imu(est, sample, accepted)` (`accepted`: the
+/// estimator took it). Rejected messages are counted in the estimator's stats and skipped.
+/// [`replay`] runs on it; diagnostics that record more than the trajectory call it directly.
+pub fn feed_in_time_order(
+    est: &mut Estimator,
+    streams: &Streams,
+    t_from: Nanos,
+    t_stop: Nanos,
+    mut after_imu: impl FnMut(&Estimator, &ImuSample, bool),
+) {
+    let (mut i, mut r, mut f, mut e) = (
+        streams.imu.partition_point(|m| m.t_ns < t_from),
+        streams.range.partition_point(|m| m.t_ns < t_from),
+        streams.images.partition_point(|m| m.t_ns < t_from),
+        streams.events.partition_point(|m| m.t_ns < t_from),
+    );
+    let big = Nanos::MAX;
+    loop {
+        let ti = streams.imu.get(i).map_or(big, |m| m.t_ns);
+        let tr = streams.range.get(r).map_or(big, |m| m.t_ns);
+        let tf = streams.images.get(f).map_or(big, |m| m.t_ns);
+        let te = streams.events.get(e).map_or(big, |m| m.t_ns);
+        let tmin = ti.min(tr).min(tf).min(te);
+        if tmin == big || tmin > t_stop {
+            break;
+        }
+        if ti == tmin {
+            let m = &streams.imu[i];
+            let accepted = est.push_imu(m).is_ok();
+            after_imu(est, m, accepted);
+            i += 1;
+        } else if tr == tmin {
+            let _ = est.push_range(&streams.range[r]);
+            r += 1;
+        } else if tf == tmin {
+            est.push_image(&streams.images[f]);
+            f += 1;
+        } else {
+            est.push_events(&streams.events[e]);
+            e += 1;
+        }
+    }
 }
 
 fn first_gt_at_or_after(gt: &[GroundTruth], t: Nanos) -> Option<&GroundTruth> {
